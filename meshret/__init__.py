@@ -1,0 +1,26 @@
+"""MeshRet: geometry-aware skinned motion retargeting (Ye et al., NeurIPS 2024)."""
+
+__version__ = "0.1.0"
+
+from .character import Character  # noqa: E402
+from .errors import MeshretError  # noqa: E402
+from .motion import Motion  # noqa: E402
+from .skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton  # noqa: E402
+
+
+def load_character(path, **kwargs):
+    """Load a character (``.npz``, ``.glb``/``.gltf``, ``.fbx``), mapped to the canonical skeleton."""
+    from .io import load_character as _load
+
+    return _load(path, **kwargs)
+
+
+def load_motion(path, character=None, **kwargs):
+    """Load a motion (``.bvh``, ``.glb``/``.gltf`` animation, ``.fbx``) on the canonical skeleton."""
+    from .io import load_motion as _load
+
+    return _load(path, character=character, **kwargs)
+
+
+__all__ = ["Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS", "CANONICAL_PARENTS",
+           "load_character", "load_motion"]
