@@ -1,0 +1,75 @@
+"""``meshret inspect PATH``: format, mesh size, height, joints and their canonical mapping, animations."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import FileFormatError, JointMappingError
+
+
+def add_arguments(p) -> None:
+    p.add_argument("path", help="a .npz, .glb/.gltf, .bvh or .fbx file")
+    p.add_argument("--mapping", help="joint mapping file (YAML/JSON {canonical: rig_name})")
+
+
+def _mapping_lines(jmap) -> list[str]:
+    lines = [f"joint mapping ({jmap.scheme} names, {len(jmap.rig_names)} joints in the file):"]
+    for canon, rig in jmap.describe():
+        lines.append(f"  {canon:<14} <- {rig}")
+    folded = [n for n, f in zip(jmap.rig_names, jmap.fold) if n not in {r for _, r in jmap.describe()}]
+    if folded:
+        lines.append(f"  {len(folded)} other joints fold into their nearest mapped ancestor: "
+                     + ", ".join(folded[:12]) + (" ..." if len(folded) > 12 else ""))
+    return lines
+
+
+def describe(path, mapping=None) -> str:
+    """A human-readable description of a supported file."""
+    from .. import io
+
+    path = Path(path)
+    ext = path.suffix.lower()
+    if not path.exists():
+        raise FileFormatError(path, "no such file")
+    fmt = {".npz": "R2ET character (npz)", ".glb": "glTF binary (glb)", ".gltf": "glTF (gltf)", ".bvh": "BVH motion",
+           ".fbx": "FBX"}.get(ext)
+    if fmt is None:
+        raise FileFormatError(path, f"unsupported extension {ext!r}")
+    out = [f"{path}", f"format: {fmt}"]
+    if ext in io.CHARACTER_FORMATS:
+        try:
+            ch = io.load_character(path, mapping=mapping)
+        except FileFormatError as exc:
+            if ext == ".npz":
+                raise
+            out.append(f"character: none ({exc.problem})")
+        except JointMappingError as exc:
+            out.append(f"character: cannot map: {exc}")
+        else:
+            out.append(f"vertices: {ch.num_vertices}, faces: {int(ch.faces.shape[0])}")
+            out.append(f"height: {ch.height:.1f} cm, arm radius: {ch.arm_radius:.2f} cm")
+            if ch.joint_map is not None:
+                out += _mapping_lines(ch.joint_map)
+    if ext in (".glb", ".gltf"):
+        from .gltf_anims import animation_lines
+
+        out += animation_lines(path)
+    if ext in (".bvh", ".fbx"):
+        try:
+            motion = io.load_motion(path, mapping=mapping)
+        except FileFormatError as exc:
+            if ext == ".bvh":
+                raise
+            out.append(f"animation: none ({exc.problem})")
+        else:
+            out.append(f"animation: {motion.name}: {motion.num_frames} frames at {motion.fps:g} fps "
+                       f"({motion.duration:.2f} s)")
+            jmap = getattr(motion, "joint_map", None)
+            if jmap is not None and ext == ".bvh":
+                out += _mapping_lines(jmap)
+    return "\n".join(out)
+
+
+def run(args) -> int:
+    print(describe(args.path, mapping=args.mapping))
+    return 0

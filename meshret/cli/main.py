@@ -1,0 +1,38 @@
+"""The ``meshret`` command line: ``meshret <command> ...`` (``meshret --help`` lists the commands)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..errors import MeshretError
+
+#: command -> (module under meshret.cli, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "inspect": ("inspect", "describe a character or motion file and how its joints map"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="meshret", description="Geometry-aware skinned motion retargeting (MeshRet).")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        importlib.import_module(f"meshret.cli.{module}").add_arguments(p)
+    return parser
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 0
+    module = importlib.import_module(f"meshret.cli.{COMMANDS[args.command][0]}")
+    try:
+        return int(module.run(args) or 0)
+    except MeshretError as exc:
+        print(f"meshret {args.command}: error: {exc}", file=sys.stderr)
+        return 2
