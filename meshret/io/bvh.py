@@ -168,6 +168,15 @@ class _Tokens:
         return out
 
 
+def _chain(parents, j):
+    """``j`` and its ancestors, innermost first."""
+    out = []
+    while j >= 0:
+        out.append(j)
+        j = parents[j]
+    return out
+
+
 def _parse_hierarchy(tok: _Tokens):
     names: list[str] = []
     parents: list[int] = []
@@ -193,6 +202,11 @@ def _parse_hierarchy(tok: _Tokens):
         tok.expect("{", f"to open joint {name!r} (line {kw_line})")
         have_offset = False
         while True:
+            if tok.peek()[0] is None:
+                open_joints = [names[k] for k in _chain(parents, j)]
+                raise FileFormatError(path, f"line {tok.last_line}: the hierarchy ends while joint(s) "
+                                            f"{', '.join(map(repr, open_joints))} are still open (joint {name!r} "
+                                            f"opened line {kw_line}); the braces are unbalanced")
             word, wline = tok.next(f"'}}' to close joint {name!r} (opened line {kw_line})")
             w = word.upper()
             if w == "OFFSET":
