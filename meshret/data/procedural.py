@@ -1,0 +1,141 @@
+"""The embedded default dataset: procedural bodies performing procedural contact-rich actions.
+
+``build_procedural(...)`` generates ``n_characters`` bodies (:mod:`meshret.data.bodies`) and, on each
+of them, every (action, variation) of :mod:`meshret.data.actions` solved on that body
+(:mod:`meshret.data.solve`), at 30 fps. A clip whose contact cannot be reached on a body (a short-armed
+body and the back of its head) is left out for that body and listed in the index, so every clip
+that exists is a valid ground truth for every other body that has the same (action, variation).
+
+The result lives in a versioned cache folder (``$MESHRET_DATA`` or ``~/.cache/meshret/data``) named by
+the generator version and a hash of the settings; re-running reuses it, and a changed generator
+version, seed or setting builds a new one. Files are written atomically, and the index last, so an
+interrupted build is never mistaken for a finished one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+
+from ..character import Character
+from .actions import ACTIONS, plan
+
+GENERATOR_VERSION = "1"
+
+
+@dataclass
+class ProceduralConfig:
+    """Settings of the embedded dataset (the defaults build the paper-sized default)."""
+
+    n_characters: int = 24
+    actions: list[str] = field(default_factory=lambda: list(ACTIONS))
+    variations: int = 3
+    seed: int = 0
+    resolution: int | None = None
+    duration: tuple[float, float] = (2.0, 4.0)
+    fps: float = 30.0
+
+    def key(self) -> str:
+        blob = json.dumps({**asdict(self), "version": GENERATOR_VERSION}, sort_keys=True)
+        return f"procedural-v{GENERATOR_VERSION}-s{self.seed}-{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
+
+
+def data_root() -> Path:
+    return Path(os.environ.get("MESHRET_DATA", Path.home() / ".cache" / "meshret" / "data"))
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _build_character(args):
+    """Worker: one body and all its clips (runs in a subprocess)."""
+    index, style, shape, cfg_dict, out_dir = args
+    torch.set_num_threads(1)
+    from .bodies import make_character
+    from .solve import BodyModel
+    from .synth import synthesize
+
+    cfg = ProceduralConfig(**cfg_dict)
+    ch = make_character(shape, seed=cfg.seed * 1000 + index, name=f"proc_{index:03d}_{style}", resolution=cfg.resolution)
+    body = BodyModel(ch)
+    clips, dropped = [], []
+    for action in cfg.actions:
+        for v in range(cfg.variations):
+            p = plan(action, v, seed=cfg.seed, duration=tuple(cfg.duration))
+            clip = synthesize(body, p, fps=cfg.fps)
+            if clip.goal_error > 1.0:
+                dropped.append({"action": action, "variation": v, "goal_error": clip.goal_error})
+                continue
+            clips.append({"action": action, "variation": v, "motion": f"{action}_{v:02d}", "contact": p.contact,
+                          "root": clip.motion.root, "rotations": clip.motion.rotations,
+                          "contact_frames": clip.contact_frames, "goal_error": clip.goal_error})
+    out = Path(out_dir)
+    _atomic_save(ch.to_dict(), out / "characters" / f"{ch.name}.pt")
+    _atomic_save({"character": ch.name, "fps": cfg.fps, "clips": clips}, out / "clips" / f"{ch.name}.pt")
+    return {"name": ch.name, "style": style, "height": ch.height, "vertices": ch.num_vertices,
+            "clips": len(clips), "dropped": dropped}
+
+
+def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = None, *, workers: int | None = None,
+                     progress: bool = True, force: bool = False) -> Path:
+    """Build (or reuse) the procedural dataset; returns its folder (holding ``index.json``)."""
+    from tqdm.auto import tqdm
+
+    from .bodies import population_shapes
+
+    cfg = cfg or ProceduralConfig()
+    out = Path(root or data_root()) / cfg.key()
+    index_path = out / "index.json"
+    if index_path.exists() and not force:
+        return out
+    (out / "characters").mkdir(parents=True, exist_ok=True)
+    (out / "clips").mkdir(parents=True, exist_ok=True)
+    shapes = population_shapes(cfg.n_characters, cfg.seed)
+    jobs = [(i, style, shape, asdict(cfg), str(out)) for i, (style, shape) in enumerate(shapes)]
+    workers = workers if workers is not None else min(len(jobs), os.cpu_count() or 1, 4)
+    t0 = time.time()
+    results = []
+    bar = tqdm(total=len(jobs), desc="meshret data make", unit="body", disable=not progress)
+    if workers > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for r in pool.imap_unordered(_build_character, jobs):
+                results.append(r)
+                bar.update(1)
+                bar.set_postfix_str(f"{r['name']}: {r['clips']} clips")
+    else:
+        for job in jobs:
+            r = _build_character(job)
+            results.append(r)
+            bar.update(1)
+            bar.set_postfix_str(f"{r['name']}: {r['clips']} clips")
+    bar.close()
+    results.sort(key=lambda r: r["name"])
+    index = {"generator_version": GENERATOR_VERSION, "config": asdict(cfg), "characters": results,
+             "build_seconds": round(time.time() - t0, 1)}
+    tmp = index_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(index, indent=1))
+    os.replace(tmp, index_path)
+    return out
+
+
+def load_index(folder: Path) -> dict:
+    return json.loads((Path(folder) / "index.json").read_text())
+
+
+def load_procedural_character(folder: Path, name: str) -> Character:
+    return Character.from_dict(torch.load(Path(folder) / "characters" / f"{name}.pt", weights_only=True))
+
+
+def load_procedural_clips(folder: Path, name: str) -> dict:
+    return torch.load(Path(folder) / "clips" / f"{name}.pt", weights_only=True)
