@@ -11,6 +11,7 @@ from ..errors import MeshretError
 #: command -> (module under meshret.cli, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("inspect", "describe a character or motion file and how its joints map"),
+    "data": ("data", "build (make) or look at (show) the embedded procedural dataset"),
 }
 
 

@@ -26,7 +26,21 @@ import torch
 from ..character import Character
 from .actions import ACTIONS, plan
 
-GENERATOR_VERSION = "1"
+GENERATOR_SERIES = "1"
+
+
+def _generator_version() -> str:
+    """The series plus a hash of the generator's own source files: any change to them rebuilds."""
+    here = Path(__file__).parent
+    h = hashlib.sha1()
+    for mod in ("bodies.py", "sdf.py", "actions.py", "solve.py", "synth.py", "procedural.py"):
+        f = here / mod
+        if f.exists():
+            h.update(f.read_bytes())
+    return f"{GENERATOR_SERIES}.{h.hexdigest()[:8]}"
+
+
+GENERATOR_VERSION = _generator_version()
 
 
 @dataclass
@@ -43,7 +57,7 @@ class ProceduralConfig:
 
     def key(self) -> str:
         blob = json.dumps({**asdict(self), "version": GENERATOR_VERSION}, sort_keys=True)
-        return f"procedural-v{GENERATOR_VERSION}-s{self.seed}-{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
+        return f"procedural-v{GENERATOR_SERIES}-s{self.seed}-{hashlib.sha1(blob.encode()).hexdigest()[:10]}"
 
 
 def data_root() -> Path:

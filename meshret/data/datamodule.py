@@ -1,0 +1,178 @@
+"""The LightningDataModule: random windows of source motion with a target body, per the paper.
+
+Training items: a random seen clip, a random window of ``window`` frames (30 at 30 fps), and a target
+character that is the source itself with probability ``p_same`` (0.5 in the paper) and otherwise a
+random other seen character. Validation items are fixed (seeded) windows per evaluation split with the
+ground-truth target motion where the library has it. Items carry character *indices*; the geometry
+(sensors, skeletons) is in the :class:`~meshret.data.bank.CharacterBank`.
+"""
+
+from __future__ import annotations
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from ..registry import DATASETS
+from .bank import CharacterBank
+from .library import MotionLibrary
+from .splits import SPLITS, Split, make_split
+
+
+def _window(clip, start: int, T: int):
+    """(T, 22, 6), (T, 3) from ``start``, padding short clips by holding the last frame."""
+    n = clip.num_frames
+    idx = torch.arange(start, start + T).clamp(max=n - 1)
+    return clip.rotations[idx], clip.root[idx]
+
+
+class TrainWindows(Dataset):
+    """Random windows; ``length`` items per epoch (sampling with replacement)."""
+
+    def __init__(self, library: MotionLibrary, clips: list[int], targets: list[str], names: list[str], window: int,
+                 p_same: float, length: int, seed: int):
+        self.lib, self.clips, self.window, self.p_same, self.length, self.seed = library, clips, window, p_same, length, seed
+        self.names = names
+        self.targets = [names.index(t) for t in targets]
+        self.epoch = 0
+
+    def __len__(self):
+        return self.length
+
+    def __getitem__(self, i):
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        clip = self.lib.clips[self.clips[rng.integers(len(self.clips))]]
+        start = int(rng.integers(0, max(1, clip.num_frames - self.window + 1)))
+        q, root = _window(clip, start, self.window)
+        src = self.names.index(clip.character)
+        others = [t for t in self.targets if t != src]
+        tgt = src if (rng.random() < self.p_same or not others) else int(others[rng.integers(len(others))])
+        item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root}
+        gt = clip if tgt == src else self.lib.find(self.names[tgt], clip.motion)
+        if gt is not None and gt.num_frames == clip.num_frames:
+            item["q_gt"], item["root_gt"] = _window(gt, start, self.window)
+            item["has_gt"] = True
+        else:
+            item["q_gt"], item["root_gt"], item["has_gt"] = q, root, False
+        return item
+
+
+class EvalWindows(Dataset):
+    """Fixed evaluation items: (source clip, window start, target) with ground truth where it exists."""
+
+    def __init__(self, library: MotionLibrary, items: list[tuple[int, int, int]], names: list[str], window: int):
+        self.lib, self.items, self.names, self.window = library, items, names, window
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        ci, start, tgt = self.items[i]
+        clip = self.lib.clips[ci]
+        q, root = _window(clip, start, self.window)
+        src = self.names.index(clip.character)
+        gt = clip if tgt == src else self.lib.find(self.names[tgt], clip.motion)
+        item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root, "clip": ci, "start": start}
+        if gt is not None and gt.num_frames == clip.num_frames:
+            item["q_gt"], item["root_gt"] = _window(gt, start, self.window)
+            item["has_gt"] = True
+        else:
+            item["q_gt"], item["root_gt"], item["has_gt"] = q, root, False
+        return item
+
+
+def eval_items(library: MotionLibrary, split: Split, name: str, per_split: int, window: int, seed: int):
+    """Seeded evaluation items of one split: source clips by seen performers, targets from the split."""
+    rng = np.random.default_rng([seed, SPLITS.index(name)])
+    motions = set(split.motions(name))
+    sources = [i for i, c in enumerate(library.clips) if c.motion in motions and c.character in split.seen_characters]
+    targets = split.characters(name)
+    names = library.character_names
+    pool = []
+    for ci in sources:
+        c = library.clips[ci]
+        for t in targets:
+            if t == c.character:
+                continue
+            pool.append((ci, names.index(t)))
+    if not pool:
+        return []
+    pick = rng.choice(len(pool), size=min(per_split, len(pool)), replace=False)
+    out = []
+    for k in sorted(pick.tolist()):
+        ci, t = pool[k]
+        n = library.clips[ci].num_frames
+        start = max(0, (n - window) // 2)  # the middle of the clip: where the contacts are held
+        out.append((ci, start, t))
+    return out
+
+
+class RetargetDataModule(L.LightningDataModule):
+    """Data for training and evaluating a retargeter.
+
+    Args:
+        dataset: a dataset node ``{type: procedural | mixamo_folder, ...}`` (registry ``DATASETS``).
+        split: ``{unseen_characters, unseen_motions, seed}`` (see :mod:`meshret.data.splits`).
+        window: frames per item (30 at 30 fps in the paper).
+        batch_size, num_workers: loader settings.
+        p_same: probability that the target is the source character.
+        epoch_length: training items per epoch.
+        val_per_split: evaluation items per split.
+        layout: the sensor layout node the bank is built with.
+    """
+
+    def __init__(self, dataset, split=None, window: int = 30, batch_size: int = 32, num_workers: int = 0,
+                 p_same: float = 0.5, epoch_length: int = 2048, val_per_split: int = 16, layout="paper", seed: int = 0):
+        super().__init__()
+        self.dataset_node = dataset
+        self.split_spec = dict(split or {})
+        self.window, self.batch_size, self.num_workers = window, batch_size, num_workers
+        self.p_same, self.epoch_length, self.val_per_split, self.layout, self.seed = p_same, epoch_length, val_per_split, layout, seed
+        self.library: MotionLibrary | None = None
+        self.bank: CharacterBank | None = None
+        self.split: Split | None = None
+
+    def prepare_data(self) -> None:
+        pass  # building happens in setup (it is cached on disk, so every process can call it)
+
+    def setup(self, stage=None) -> None:
+        if self.library is not None:
+            return
+        self.library = DATASETS.build(self.dataset_node, path="data.dataset")
+        self.split = make_split(self.library.character_names, self.library.motion_names, **self.split_spec)
+        self.bank = CharacterBank.from_characters(self.library.characters.values(), self.layout)
+        names = self.library.character_names
+        train_clips = [i for i, c in enumerate(self.library.clips)
+                       if c.character in self.split.seen_characters and c.motion in self.split.seen_motions]
+        if not train_clips:
+            from ..errors import ConfigError
+
+            raise ConfigError("data.split: no training clips left (all characters or motions are unseen)")
+        self.train_set = TrainWindows(self.library, train_clips, self.split.seen_characters, names, self.window,
+                                      self.p_same, self.epoch_length, self.seed)
+        self.val_sets = {s: EvalWindows(self.library, eval_items(self.library, self.split, s, self.val_per_split,
+                                                                 self.window, self.seed), names, self.window)
+                         for s in SPLITS}
+
+    def _loader(self, ds, shuffle):
+        return DataLoader(ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0, collate_fn=collate)
+
+    def train_dataloader(self):
+        self.train_set.epoch += 1
+        return self._loader(self.train_set, False)
+
+    def val_dataloader(self):
+        return [self._loader(ds, False) for s, ds in self.val_sets.items() if len(ds)]
+
+    def val_split_names(self) -> list[str]:
+        return [s for s, ds in self.val_sets.items() if len(ds)]
+
+
+def collate(items):
+    out = {}
+    for k in items[0]:
+        vals = [it[k] for it in items]
+        out[k] = torch.stack(vals) if isinstance(vals[0], torch.Tensor) else torch.tensor(vals)
+    return out

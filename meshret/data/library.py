@@ -1,0 +1,125 @@
+"""A motion library: characters and the clips they perform, from the procedural cache or a real folder.
+
+Both dataset types give the same record: a :class:`MotionLibrary` with characters by name and a list
+of :class:`ClipRecord` (30 fps, canonical skeleton). A clip's ``motion`` names the motion it performs
+(``clap_01`` for procedural data, the file stem for real clips); two clips with the same motion on
+two characters are a ground-truth pair (procedural data has them for every pair of bodies).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from ..character import Character
+from ..errors import FileFormatError
+from ..registry import DATASETS
+
+
+@dataclass
+class ClipRecord:
+    """One clip. ``rotations`` (T, 22, 6), ``root`` (T, 3) cm, at ``fps`` (30 unless stated)."""
+
+    character: str
+    motion: str
+    rotations: torch.Tensor
+    root: torch.Tensor
+    fps: float = 30.0
+    contact_frames: torch.Tensor | None = None
+    source: str = ""
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.rotations.shape[0])
+
+
+@dataclass
+class MotionLibrary:
+    """Characters (by name, in a fixed order) and clips."""
+
+    characters: dict[str, Character]
+    clips: list[ClipRecord]
+    name: str = "library"
+    paired: bool = False  # every character performs every motion (ground truth exists for every pair)
+    _by_key: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        self._by_key = {(c.character, c.motion): i for i, c in enumerate(self.clips)}
+
+    @property
+    def character_names(self) -> list[str]:
+        return list(self.characters)
+
+    @property
+    def motion_names(self) -> list[str]:
+        return sorted({c.motion for c in self.clips})
+
+    def find(self, character: str, motion: str) -> ClipRecord | None:
+        i = self._by_key.get((character, motion))
+        return None if i is None else self.clips[i]
+
+
+@DATASETS.register("procedural")
+def procedural(n_characters: int = 24, variations: int = 3, actions=None, seed: int = 0, resolution=None,
+               root: str | None = None, workers: int | None = None, progress: bool = True) -> MotionLibrary:
+    """The embedded default: built on first use into the cache (see :mod:`meshret.data.procedural`)."""
+    from .actions import ACTIONS
+    from .procedural import (ProceduralConfig, build_procedural, load_index, load_procedural_character,
+                             load_procedural_clips)
+
+    cfg = ProceduralConfig(n_characters=n_characters, variations=variations, actions=list(actions or ACTIONS),
+                           seed=seed, resolution=resolution)
+    folder = build_procedural(cfg, Path(root) if root else None, workers=workers, progress=progress)
+    index = load_index(folder)
+    characters, clips = {}, []
+    for entry in index["characters"]:
+        name = entry["name"]
+        characters[name] = load_procedural_character(folder, name)
+        data = load_procedural_clips(folder, name)
+        for c in data["clips"]:
+            clips.append(ClipRecord(name, c["motion"], c["rotations"], c["root"], data["fps"], c["contact_frames"],
+                                    source=f"{folder.name}/{name}/{c['motion']}"))
+    return MotionLibrary(characters, clips, name="procedural", paired=True)
+
+
+@DATASETS.register("mixamo_folder")
+def mixamo_folder(root: str, characters: list[str] | None = None, fps: float = 30.0, max_frames: int | None = None,
+                  align_rest: bool = True) -> MotionLibrary:
+    """A real folder laid out as ``../shared/data/mixamo``: ``characters/*.npz|glb|fbx`` and
+    ``motions/<Character>/*.bvh`` (clips grouped by their performing character).
+
+    Clips are resampled to ``fps``; with ``align_rest`` a clip whose BVH rest pose differs from its
+    performer's mesh bind pose is re-expressed relative to the bind pose (see :mod:`meshret.io.rest_align`).
+    """
+    from ..io import load_character, load_motion
+
+    root_p = Path(root)
+    cdir, mdir = root_p / "characters", root_p / "motions"
+    if not cdir.is_dir():
+        raise FileFormatError(root_p, "expected a 'characters' folder (characters/*.npz|glb|fbx) and 'motions/<Character>/*.bvh'")
+    files = sorted(p for p in cdir.iterdir() if p.suffix.lower() in (".npz", ".glb", ".gltf", ".fbx"))
+    if characters:
+        wanted = set(characters)
+        missing = wanted - {p.stem for p in files}
+        if missing:
+            raise FileFormatError(cdir, f"characters {sorted(missing)} not found; found {[p.stem for p in files]}")
+        files = [p for p in files if p.stem in wanted]
+    chars = {p.stem: load_character(p) for p in files}
+    clips = []
+    if mdir.is_dir():
+        for performer in sorted(d for d in mdir.iterdir() if d.is_dir()):
+            if performer.name not in chars:
+                continue
+            for f in sorted(performer.glob("*.bvh")):
+                m = load_motion(f)
+                if align_rest:
+                    from ..io.rest_align import align_to_character
+
+                    m = align_to_character(m, chars[performer.name])
+                m = m.resample(fps)
+                if max_frames:
+                    m = m.slice(0, max_frames)
+                clips.append(ClipRecord(performer.name, f.stem, m.rotations, m.root, fps, None, str(f)))
+    return MotionLibrary(chars, clips, name=f"mixamo_folder:{root_p.name}", paired=False)
