@@ -1,0 +1,19 @@
+"""Training losses, registered in LOSSES: ``rec``, ``dmi``, ``adv``, ``ef``, ``dm``; plus :class:`LossSet`.
+
+Context keys read (``ctx`` is a plain dict):
+
+- ``rec``: ``q_pred``, ``q_src`` (B, T, 22, 6)
+- ``dmi``: ``field_src``, ``field_pred`` ({group: field with .vectors, .validity})
+- ``adv``: ``disc_fake_logits`` (B,)
+- ``ef``: ``q_src``, ``q_pred``
+- ``dm``: ``field_src``, ``field_pred`` ({group: field with .values, .validity})
+"""
+
+from .base import PAPER_LOSSES, Loss, LossSet  # noqa: F401
+from .reconstruction import ReconstructionLoss  # noqa: F401
+from .interaction import DistanceMatrixLoss, DMIConsistencyLoss  # noqa: F401
+from .adversarial import AdversarialLoss, discriminator_loss  # noqa: F401
+from .end_effector import EndEffectorLoss, global_rotations, safe_norm  # noqa: F401
+
+__all__ = ["PAPER_LOSSES", "Loss", "LossSet", "ReconstructionLoss", "DMIConsistencyLoss", "DistanceMatrixLoss",
+           "AdversarialLoss", "discriminator_loss", "EndEffectorLoss", "global_rotations", "safe_norm"]

@@ -1,0 +1,18 @@
+"""Networks of MeshRet: PointNet encoders, motion encoder, retargeting transformer, discriminator.
+
+Registered names: ENCODERS ``geometry_pointnet``, ``dmi_pointnet``, ``motion_mlp``,
+``meshret_transformer``, ``meshret`` (the whole :class:`MeshRetNet`); DISCRIMINATORS
+``temporal_conv``.
+"""
+
+from .pointnet import PointNet, SemanticEmbedding, masked_max, sinusoidal_encoding  # noqa: F401
+from .geometry import GeometryEncoder  # noqa: F401
+from .dmi_encoder import DMI_GROUPS, DMIEncoder  # noqa: F401
+from .motion_encoder import MotionEncoder  # noqa: F401
+from .transformer import RetargetTransformer, alignment_mask  # noqa: F401
+from .discriminator import TemporalConvDiscriminator  # noqa: F401
+from .retargeter import MeshRetNet, retarget_root  # noqa: F401
+
+__all__ = ["PointNet", "SemanticEmbedding", "masked_max", "sinusoidal_encoding", "GeometryEncoder", "DMIEncoder",
+           "DMI_GROUPS", "MotionEncoder", "RetargetTransformer", "alignment_mask", "TemporalConvDiscriminator",
+           "MeshRetNet", "retarget_root"]
