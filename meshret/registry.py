@@ -111,13 +111,19 @@ def _to_plain(node):
 
 
 _PLUGINS_LOADED = [False]
+BUILTIN_MODULES = ("meshret.sensors", "meshret.fields", "meshret.nets", "meshret.losses", "meshret.data.library",
+                   "meshret.metrics")
 
 
 def _load_plugins() -> None:
-    """Import entry-point plugins once (see :mod:`meshret.plugins`)."""
+    """Import the built-in component modules, then entry-point plugins, once (see :mod:`meshret.plugins`)."""
     if _PLUGINS_LOADED[0]:
         return
     _PLUGINS_LOADED[0] = True
+    import importlib
+
+    for mod in BUILTIN_MODULES:
+        importlib.import_module(mod)
     try:
         from . import plugins
     except ImportError:

@@ -35,3 +35,24 @@ def mixamo_characters() -> list[str]:
 def mixamo_clips() -> list[str]:
     d = SHARED_DATA / "mixamo" / "motions"
     return sorted(f"{p.parent.name}/{p.name}" for p in d.glob("*/*.bvh")) if d.exists() else ["<absent>"]
+
+
+TINY_DATA = ["data.dataset.n_characters=4", "data.dataset.variations=1", "data.dataset.workers=1",
+             "data.batch_size=2", "data.window=8", "data.epoch_length=4", "data.val_per_split=2",
+             "data.split.unseen_characters=0.25", "data.split.unseen_motions=0.2"]
+TINY_MODEL = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "model.pointnet_layers=2",
+              "discriminator.channels=8", "discriminator.layers=1", "field.L=4"]
+TINY_TRAINER = ["trainer.max_steps=2", "trainer.max_epochs=1", "trainer.limit_val_batches=1",
+                "trainer.enable_progress_bar=false", "threads=1"]
+
+
+@pytest.fixture(scope="session")
+def tiny_data_root(tmp_path_factory):
+    """A session-wide data cache with the tiny procedural dataset built once (4 bodies x 1 variation)."""
+    root = tmp_path_factory.mktemp("meshret-data")
+    os.environ["MESHRET_DATA"] = str(root)
+    os.environ.setdefault("MESHRET_CACHE", str(tmp_path_factory.mktemp("meshret-cache")))
+    from meshret.data.procedural import ProceduralConfig, build_procedural
+
+    build_procedural(ProceduralConfig(n_characters=4, variations=1), root, workers=1, progress=False)
+    return root

@@ -12,6 +12,9 @@ from ..errors import MeshretError
 COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("inspect", "describe a character or motion file and how its joints map"),
     "data": ("data", "build (make) or look at (show) the embedded procedural dataset"),
+    "fit": ("fit", "train a retargeter: meshret fit recipe=NAME key=value ..."),
+    "recipes": ("recipes", "list the recipes with one-line descriptions"),
+    "retarget": ("retarget", "retarget a clip from one character onto another (BVH and/or GLB out)"),
 }
 
 

@@ -7,6 +7,7 @@ Context keys read (``ctx`` is a plain dict):
 - ``adv``: ``disc_fake_logits`` (B,)
 - ``ef``: ``q_src``, ``q_pred``
 - ``dm``: ``field_src``, ``field_pred`` ({group: field with .values, .validity})
+- ``penetration``: ``posed_pred``, ``sensor_parts``, ``tgt`` (issue 8's term; see :mod:`.penetration`)
 """
 
 from .base import PAPER_LOSSES, Loss, LossSet  # noqa: F401
@@ -14,6 +15,8 @@ from .reconstruction import ReconstructionLoss  # noqa: F401
 from .interaction import DistanceMatrixLoss, DMIConsistencyLoss  # noqa: F401
 from .adversarial import AdversarialLoss, discriminator_loss  # noqa: F401
 from .end_effector import EndEffectorLoss, global_rotations, safe_norm  # noqa: F401
+from .penetration import PenetrationLoss, penetration_penalty, proxy_signed_distance  # noqa: F401
 
 __all__ = ["PAPER_LOSSES", "Loss", "LossSet", "ReconstructionLoss", "DMIConsistencyLoss", "DistanceMatrixLoss",
-           "AdversarialLoss", "discriminator_loss", "EndEffectorLoss", "global_rotations", "safe_norm"]
+           "AdversarialLoss", "discriminator_loss", "EndEffectorLoss", "global_rotations", "safe_norm",
+           "PenetrationLoss", "penetration_penalty", "proxy_signed_distance"]

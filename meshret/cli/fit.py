@@ -1,0 +1,52 @@
+"""``meshret fit recipe=NAME key=value ...``: train a retargeter from a recipe.
+
+Prints the resolved recipe, trains with a progress bar, and writes a run folder
+``<run_dir>/<name>-<time>/`` holding ``recipe.yaml`` (resolved), ``checkpoints/`` (``last.ckpt`` and
+step checkpoints, written atomically) and ``metrics.json`` (the last logged metrics). Resume an
+interrupted run with ``ckpt_path=<run>/checkpoints/last.ckpt`` (finished epochs are kept).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+META_KEYS = ("recipe", "ckpt_path", "run_name")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("overrides", nargs="*", metavar="key=value",
+                   help="recipe=NAME (default quickstart), ckpt_path=CKPT to resume, and recipe overrides")
+
+
+def split_args(items) -> tuple[str, dict, list[str]]:
+    recipe, meta, overrides = "quickstart", {}, []
+    for item in items:
+        key = item.split("=", 1)[0]
+        if key == "recipe":
+            recipe = item.split("=", 1)[1]
+        elif key in META_KEYS:
+            meta[key] = item.split("=", 1)[1]
+        else:
+            overrides.append(item)
+    return recipe, meta, overrides
+
+
+def run(args) -> int:
+    from omegaconf import OmegaConf
+
+    from ..config import load_recipe, to_plain
+    from ..training import fit
+
+    recipe, meta, overrides = split_args(args.overrides)
+    cfg = load_recipe(recipe, overrides)
+    print(f"# meshret fit: recipe {recipe}" + (f" with {' '.join(overrides)}" if overrides else ""))
+    print(OmegaConf.to_yaml(cfg, resolve=True))
+    result = fit(to_plain(cfg), ckpt_path=meta.get("ckpt_path"), run_name=meta.get("run_name"))
+    print(f"run folder: {result['run_dir']}")
+    for k in sorted(result["metrics"]):
+        if k.startswith("val/") and k.count("/") == 1:
+            print(f"  {k} = {result['metrics'][k]:.4f}")
+    return 0

@@ -1,0 +1,54 @@
+"""``meshret retarget --ckpt CKPT --motion CLIP --source A --target B --out OUT [--refine N]``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ..errors import FileFormatError, MeshretError
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--ckpt", required=True, help="a checkpoint from meshret fit, or 'none' for optimisation only")
+    p.add_argument("--motion", required=True, help="the source clip (.bvh, .glb/.gltf, .fbx)")
+    p.add_argument("--source", help="the source character (default: the motion file's own mesh, when it has one)")
+    p.add_argument("--target", required=True, help="the target character (.npz, .glb/.gltf, .fbx)")
+    p.add_argument("--out", required=True, nargs="+", help="output file(s): .bvh and/or .glb (by extension)")
+    p.add_argument("--refine", type=int, default=None,
+                   help="test-time optimisation steps (default 0 with a checkpoint, 200 with --ckpt none)")
+    p.add_argument("--mapping", help="joint mapping file for the motion's rig")
+    p.add_argument("--animation", help="animation name or index (glTF/FBX motions)")
+
+
+def run(args) -> int:
+    from .. import io
+    from ..retarget import Retargeter, write_motion
+
+    outs = [Path(o) for o in args.out]
+    for o in outs:  # fail before any work, and never leave a partial file
+        if o.suffix.lower() not in (".bvh", ".glb"):
+            raise FileFormatError(o, "unsupported output extension; use .bvh or .glb")
+        if not o.parent.exists():
+            raise FileFormatError(o, f"the output folder {o.parent} does not exist")
+    motion = io.load_motion(args.motion, mapping=args.mapping, animation=args.animation)
+    if args.source:
+        source = io.load_character(args.source)
+    elif Path(args.motion).suffix.lower() in (".glb", ".gltf", ".fbx"):
+        source = io.load_character(args.motion)
+    else:
+        raise MeshretError(f"{args.motion}: a BVH file carries no mesh; give the performing character with --source")
+    target = io.load_character(args.target)
+    if args.ckpt.lower() == "none":
+        retargeter = Retargeter.copy()
+        refine = 200 if args.refine is None else args.refine
+    else:
+        retargeter = Retargeter.from_checkpoint(args.ckpt)
+        refine = args.refine or 0
+    t0 = time.time()
+    out = retargeter.retarget(motion, source, target, refine=refine, progress=True)
+    for o in outs:
+        write_motion(o, out, target)
+        print(f"wrote {o} ({out.num_frames} frames at {out.fps:g} fps on {target.name})")
+    print(f"retargeted {motion.name} from {source.name} to {target.name} in {time.time() - t0:.1f} s"
+          + (f" with {refine} refinement steps" if refine else ""))
+    return 0

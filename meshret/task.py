@@ -1,0 +1,199 @@
+"""The Lightning task: MeshRet's unsupervised training scheme (paper §3.4), assembled from a recipe.
+
+Each step: pose the source's sensors with its motion (sensor FK), select the DMI pairs on the source
+(M_src), compute D_A; the network predicts Q̂_B for the target body; pose the target's sensors with
+Q̂_B and compute D̂_B on the same pairs minus the target's invalid sensors (M_tgt). The generator is
+trained on the recipe's weighted losses (rec, dmi, adv, ef, or dm for the ablation) and the motion
+discriminator on real (source) against retargeted rotations, with manual optimisation of the two.
+
+Template hooks let a variant change one part without rewriting the step: :meth:`configure_models`,
+:meth:`configure_field`, :meth:`configure_losses`, :meth:`configure_metrics`, :meth:`loss_context`.
+Checkpoints hold plain containers only (the recipe under ``meshret.recipe``) so
+``torch.load(path, weights_only=True)`` reads them.
+"""
+
+from __future__ import annotations
+
+import lightning as L
+import torch
+
+from . import __version__
+from .data.bank import CharacterBank
+from .data.splits import SPLITS
+from .losses import LossSet
+from .losses.adversarial import discriminator_loss
+from .registry import DISCRIMINATORS, ENCODERS, FIELDS, SENSOR_LAYOUTS
+from .rotations import rotation_6d_to_matrix
+from .sensors import pose_sensors
+from .sensors.bones import BONE_INDEX
+from .skeleton import CANONICAL_PARENTS, PART_INDEX
+
+CHECKPOINT_FORMAT = 1
+
+
+def _geometry(bank: CharacterBank, idx: torch.Tensor, device) -> dict:
+    return {k: v.to(device) for k, v in bank.select(idx).items()}
+
+
+class MeshRetTask(L.LightningModule):
+    """Train a MeshRet retargeter.
+
+    Args:
+        recipe: the resolved recipe as plain containers (``model``, ``discriminator``, ``field``,
+            ``layout``, ``losses``, ``optim`` nodes are read).
+        bank: the character bank (set later by :meth:`setup` from the DataModule when not given).
+    """
+
+    def __init__(self, recipe: dict, bank: CharacterBank | None = None):
+        super().__init__()
+        self.recipe = recipe
+        self.save_hyperparameters({"recipe": recipe})
+        self.automatic_optimization = False
+        self.bank = bank
+        self.layout = SENSOR_LAYOUTS.build(recipe.get("layout", "paper"), path="layout")
+        self.configure_field()
+        self.configure_models()
+        self.configure_losses()
+        self.configure_metrics()
+        self.register_buffer("coords", self.layout.coords().float(), persistent=False)
+        self.register_buffer("parts", self.layout.parts().long(), persistent=False)
+
+    # -- template hooks -------------------------------------------------------------------------------
+    def configure_field(self) -> None:
+        self.field = FIELDS.build(self.recipe["field"], path="field", layout=self.layout)
+
+    def configure_models(self) -> None:
+        node = dict(self.recipe["model"])
+        node.setdefault("field_dim", self.field.dim)
+        node.setdefault("groups", list(self.field.groups))
+        self.net = ENCODERS.build(node, path="model")
+        self.disc = DISCRIMINATORS.build(self.recipe["discriminator"], path="discriminator")
+
+    def configure_losses(self) -> None:
+        self.losses = LossSet(self.recipe["losses"])
+
+    def configure_metrics(self) -> None:
+        hands = torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]])
+        coords = self.layout.coords()
+        parts = self.layout.parts()
+        hand = torch.isin(coords[:, 0].long(), hands)
+        arms = (parts == PART_INDEX["left_arm"]) | (parts == PART_INDEX["right_arm"])
+        self._hand_sensors = hand.nonzero()[:, 0]
+        self._body_sensors = (~arms).nonzero()[:, 0]
+
+    # -- setup ----------------------------------------------------------------------------------------
+    def setup(self, stage=None) -> None:
+        if self.bank is None and self.trainer is not None and self.trainer.datamodule is not None:
+            self.bank = self.trainer.datamodule.bank
+
+    def val_split_names(self) -> list[str]:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        return dm.val_split_names() if dm is not None and hasattr(dm, "val_split_names") else list(SPLITS)
+
+    # -- the forward pass -----------------------------------------------------------------------------
+    def retarget(self, q_src, root_src, src: dict, tgt: dict):
+        """Q̂_B for a batch. Returns the network output and the source field pieces."""
+        R_src = rotation_6d_to_matrix(q_src)
+        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], R_src, root_src, src["offsets"], CANONICAL_PARENTS)
+        selection = self.field.select(posed_src, src["sensor_valid"], self.parts)
+        field_src = self.field.compute(posed_src, selection, src["sensor_valid"], tgt["sensor_valid"], self.coords,
+                                       height=src["height"])
+        out = self.net(q_src, root_src, field_src, src["sensors"], src["sensor_valid"], tgt["sensors"],
+                       tgt["sensor_valid"], self.coords, self.parts, src["height"], tgt["height"], src["hip_height"],
+                       tgt["hip_height"])
+        return out, posed_src, selection, field_src
+
+    def loss_context(self, batch) -> dict:
+        dev = batch["q_src"].device
+        src, tgt = _geometry(self.bank, batch["src"], dev), _geometry(self.bank, batch["tgt"], dev)
+        out, posed_src, selection, field_src = self.retarget(batch["q_src"], batch["root_src"], src, tgt)
+        R_pred = rotation_6d_to_matrix(out["q"])
+        posed_pred = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_pred, out["root"], tgt["offsets"],
+                                  CANONICAL_PARENTS)
+        field_pred = self.field.compute(posed_pred, selection, tgt["sensor_valid"], src["sensor_valid"], self.coords,
+                                        height=tgt["height"])
+        return {"q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
+                "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
+                "disc_fake_logits": self.disc(out["q"])}
+
+    # -- training -------------------------------------------------------------------------------------
+    def training_step(self, batch, batch_idx):
+        opt_g, opt_d = self.optimizers()
+        ctx = self.loss_context(batch)
+        total, parts = self.losses(ctx)
+        opt_g.zero_grad()
+        self.manual_backward(total)
+        self._clip(opt_g)
+        opt_g.step()
+        d_loss = discriminator_loss(self.disc(batch["q_src"]), self.disc(ctx["q_pred"].detach()))
+        opt_d.zero_grad()
+        self.manual_backward(d_loss)
+        self._clip(opt_d)
+        opt_d.step()
+        B = batch["q_src"].shape[0]
+        self.log("train/loss", total, prog_bar=True, batch_size=B)
+        self.log("train/disc", d_loss, batch_size=B)
+        for k, v in parts.items():
+            self.log(f"train/{k}", v, batch_size=B)
+        return total
+
+    def _clip(self, opt):
+        val = float(self.recipe.get("optim", {}).get("grad_clip", 0) or 0)
+        if val:
+            params = [p for g in opt.param_groups for p in g["params"] if p.grad is not None]
+            torch.nn.utils.clip_grad_norm_(params, val)
+
+    def configure_optimizers(self):
+        o = self.recipe.get("optim", {})
+        betas = tuple(o.get("betas", (0.9, 0.999)))
+        opt_g = torch.optim.Adam(self.net.parameters(), lr=float(o.get("lr", 1e-4)), betas=betas)
+        opt_d = torch.optim.Adam(self.disc.parameters(), lr=float(o.get("disc_lr", o.get("lr", 1e-4))), betas=betas)
+        return [opt_g, opt_d]
+
+    # -- validation -----------------------------------------------------------------------------------
+    def validation_step(self, batch, batch_idx, dataloader_idx=0):
+        from .metrics.contact import contact_error
+
+        split = self.val_split_names()[dataloader_idx]
+        ctx = self.loss_context(batch)
+        total, parts = self.losses(ctx)
+        B = batch["q_src"].shape[0]
+        self.log(f"val/{split}/loss", total, batch_size=B, add_dataloader_idx=False)
+        # Copy baseline: the source's rotations on the target
+        copy_root = ctx["root_pred"]
+        tgt = ctx["tgt"]
+        posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], rotation_6d_to_matrix(batch["q_src"]),
+                                  copy_root, tgt["offsets"], CANONICAL_PARENTS)
+        src = ctx["src"]
+        for name, posed in (("model", ctx["posed_pred"]), ("copy", posed_copy)):
+            err_sum, n_sum = 0.0, 0
+            for b in range(B):
+                err, n = contact_error(ctx["posed_src"][b, :, :, 0], posed[b, :, :, 0], self._hand_sensors,
+                                       self._body_sensors, src["sensor_valid"][b], tgt["sensor_valid"][b],
+                                       src["arm_radius"][b], tgt["arm_radius"][b])
+                err_sum += float(err) * int(n)
+                n_sum += int(n)
+            ce = err_sum / max(n_sum, 1)
+            self.log(f"val/{split}/contact_error" + ("" if name == "model" else "_copy"), ce, batch_size=B,
+                     add_dataloader_idx=False)
+            self.log("val/contact_error" + ("" if name == "model" else "_copy"), ce, batch_size=B,
+                     add_dataloader_idx=False)
+        if batch["has_gt"].any():
+            from .kinematics import forward_kinematics
+
+            gt = batch["has_gt"]
+            offs = tgt["offsets"][gt]
+            _, p_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"][gt]), batch["root_gt"][gt], offs[:, None],
+                                         CANONICAL_PARENTS)
+            _, p_hat = forward_kinematics(rotation_6d_to_matrix(ctx["q_pred"][gt]), ctx["root_pred"][gt], offs[:, None],
+                                          CANONICAL_PARENTS)
+            h = tgt["height"][gt][:, None, None]
+            mse = (((p_gt - p_hat) ** 2).sum(-1) / h).mean()
+            self.log(f"val/{split}/mse", mse, batch_size=int(gt.sum()), add_dataloader_idx=False)
+            self.log("val/mse", mse, batch_size=int(gt.sum()), add_dataloader_idx=False)
+        for k, v in parts.items():
+            self.log(f"val/{split}/{k}", v, batch_size=B, add_dataloader_idx=False)
+
+    # -- checkpoints ----------------------------------------------------------------------------------
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["meshret"] = {"format": CHECKPOINT_FORMAT, "version": __version__, "recipe": self.recipe}

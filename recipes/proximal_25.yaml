@@ -1,0 +1,3 @@
+_base_: meshret
+description: "Proximal ratio 25 % - 25% of the L target sensors per part are the nearest, the rest the farthest."
+field: {type: dmi, proximal_ratio: 0.25}

@@ -1,0 +1,12 @@
+_base_: meshret
+description: "Small and fast - trains on the embedded default on a 2-core CPU in about 10 minutes."
+data:
+  dataset: {type: procedural, n_characters: 12, variations: 2, seed: 0}
+  batch_size: 16
+  epoch_length: 512
+  val_per_split: 12
+model: {type: meshret, d_model: 64, layers: 2, heads: 4, ff: 128, pointnet_layers: 3}
+discriminator: {type: temporal_conv, channels: 64, layers: 2}
+optim: {lr: 1.0e-3, disc_lr: 1.0e-4}
+trainer: {max_epochs: 6}
+threads: 2

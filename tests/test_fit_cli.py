@@ -1,0 +1,59 @@
+"""Every shipped recipe through the real CLI (``meshret fit``) on tiny data, plus resume and checkpoints."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from meshret.config import list_recipes
+from tests.conftest import SHARED_DATA, TINY_DATA, TINY_MODEL, TINY_TRAINER
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(args, env_root, tmp_path, check=True, timeout=600):
+    import os
+
+    env = dict(os.environ, MESHRET_DATA=str(env_root), WANDB_MODE=os.environ.get("WANDB_MODE", "disabled"),
+               OMP_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, "-m", "meshret", *args], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"meshret {' '.join(args)} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def tiny(recipe, run_dir, extra=()):
+    data = list(TINY_DATA)
+    if recipe == "mixamo":
+        data = [f"data.dataset.root={SHARED_DATA / 'mixamo'}", "+data.dataset.max_frames=60",
+                "+data.dataset.characters=[Mousey,Sporty_Granny,Mutant,Goblin_D_Shareyko]",
+                "data.batch_size=2", "data.window=8", "data.epoch_length=4", "data.val_per_split=2"]
+    return ["fit", f"recipe={recipe}", *data, *TINY_MODEL, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("recipe", list_recipes())
+def test_every_recipe_trains_through_the_cli(recipe, tiny_data_root, tmp_path):
+    if recipe == "mixamo" and not (SHARED_DATA / "mixamo").exists():
+        pytest.skip("needs ../shared/data/mixamo")
+    proc = run_cli(tiny(recipe, tmp_path / "runs"), tiny_data_root, tmp_path)
+    assert "field:" in proc.stdout  # the resolved recipe is printed
+    runs = list((tmp_path / "runs").iterdir())
+    assert len(runs) == 1
+    run = runs[0]
+    assert (run / "recipe.yaml").exists()
+    ckpt = run / "checkpoints" / "last.ckpt"
+    data = torch.load(ckpt, weights_only=True)  # plain containers only
+    assert data["meshret"]["recipe"]["name"] == recipe
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert any(k.startswith("train/") for k in metrics)
+
+
+def test_typo_in_recipe_key_fails_with_near_miss(tiny_data_root, tmp_path):
+    proc = run_cli(["fit", "recipe=quickstart", "feild.L=4"], tiny_data_root, tmp_path, check=False)
+    assert proc.returncode == 2
+    assert "feild" in proc.stderr and "field" in proc.stderr
