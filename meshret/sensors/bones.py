@@ -36,25 +36,33 @@ hit the floor side of the sole, and the legs' 2 bones per side already make the 
 ``*`` derived end points (no joint at the tip):
 
 - head top = ``Head + h · d``, ``d`` the neck direction ``normalize(Head − Neck)`` and ``h`` the
-  largest extent ``(v − Head) · d`` of the head-dominated vertices (argmax weight = Head);
+  95th percentile of the extents ``(v − Head) · d`` of the head-dominated vertices (argmax weight =
+  Head);
 - hand end = ``Hand + h · d``, ``d`` the forearm direction ``normalize(Hand − ForeArm)`` and ``h``
-  the largest extent of the hand-dominated vertices along it (fingertips).
+  the 95th percentile of the hand-dominated vertices' extents along it (near the fingertips).
 
-When no vertex is dominated by the joint (a stripped mesh) the end is the joint plus the parent
-segment's length along ``d``.
+The 95th percentile rather than the maximum (:data:`END_QUANTILE`): a horn, an ear tip or a claw
+otherwise stretches the bone out of the body and its l = .5/.75 rays start outside the mesh and miss
+(measured, valid head + hand sensors of 48 with max → 95 %: Warrok 33 → 38, AJ 42 → 44, Man 40 → 42,
+Mutant 44 → 46; no character lost any). A vertical head bone (world up instead of the neck) was
+tried too: same totals within 2 sensors, so the paper-like neck direction stays.
 
-Association ("the mesh linked to bone b", see :mod:`meshret.sensors.scs`): a triangle belongs to bone
-``b`` when its mean vertex skin weight on the association joints (above, plus the neighbour joints
-of :data:`NEIGHBOURS`) is at least a threshold.
+When no vertex is dominated by the joint (Mutant's left hand is skinned to the forearm) the end is
+the joint plus the parent segment's length along the parent direction.
+
+Association ("the mesh linked to bone b", see :mod:`meshret.sensors.scs`): a hit triangle can belong
+to bone ``b`` when its mean vertex skin weight on the association joints (above, plus the chain
+neighbours of :func:`association_joints`) is at least a threshold.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
-from ..skeleton import BODY_PARTS, CANONICAL_JOINTS, JOINT_INDEX, PART_INDEX
+from ..skeleton import BODY_PARTS, CANONICAL_JOINTS, CANONICAL_PARENTS, JOINT_INDEX, PART_INDEX, children_of
 
 
 @dataclass(frozen=True)
@@ -115,11 +123,6 @@ BONES: tuple[Bone, ...] = (
 )
 BONE_INDEX: dict[str, int] = {b.name: i for i, b in enumerate(BONES)}
 
-#: Extra association joints of each bone (its skeletal neighbours whose weight spills onto the bone's
-#: flesh). See :mod:`meshret.sensors.scs` for the measurement that chose this rule.
-NEIGHBOURS: dict[str, tuple[str, ...]] = {}
-
-
 def resolve_bones(bones=None) -> tuple[Bone, ...]:
     """A bone table from names of :data:`BONES`, :class:`Bone` objects or dicts (``None``: all 18)."""
     if bones is None:
@@ -147,48 +150,76 @@ def resolve_bones(bones=None) -> tuple[Bone, ...]:
     return tuple(out)
 
 
-def _derived_end(vertices, weights, joint: int, before: int, rest: torch.Tensor) -> torch.Tensor:
-    """End point ``joint + h·d`` with ``d = normalize(joint − before)``, ``h`` the dominated vertices' extent."""
+#: Quantile of the dominated vertices' extent that places a derived end (robust to spikes: horns, ear tips).
+END_QUANTILE = 0.95
+
+
+def _derived_end(vertices: np.ndarray, dominant: np.ndarray, joint: int, before: int, rest: np.ndarray,
+                 quantile: float = END_QUANTILE) -> np.ndarray:
+    """End point ``joint + h·d`` past a joint that has no child.
+
+    ``d = normalize(joint − before)`` (the parent segment's direction) and ``h`` the ``quantile`` of the
+    extents ``(v − joint) · d`` of the vertices the joint dominates (the parent segment's length when
+    there are none).
+    """
     x = rest[joint]
     seg = x - rest[before]
-    d = torch.nn.functional.normalize(seg, dim=0)
-    mask = weights.argmax(dim=1) == joint
-    if int(mask.sum()) > 0:
-        h = float(((vertices[mask] - x) @ d).max().clamp(min=0))
-    else:
-        h = 0.0
+    seg_len = max(float(np.linalg.norm(seg)), 1e-12)
+    d = seg / seg_len
+    mask = dominant == joint
+    h = max(float(np.quantile((vertices[mask] - x) @ d, quantile)), 0.0) if mask.any() else 0.0
     if h <= 1e-6:
-        h = float(seg.norm())
+        h = seg_len
     return x + h * d
 
 
-def bone_endpoints(character, bones=None) -> torch.Tensor:
-    """(nb, 2, 3) rest start and end points of the bones, cm (derived ends from the mesh)."""
+def dominant_joints(weights: torch.Tensor) -> np.ndarray:
+    """(V,) index of each vertex's largest skin weight (numpy: torch's argmax over 22 columns is ~100x slower)."""
+    return np.asarray(weights.detach().cpu().numpy()).argmax(axis=1)
+
+
+def bone_endpoints(character, bones=None, dominant: np.ndarray | None = None) -> torch.Tensor:
+    """(nb, 2, 3) rest start and end points of the bones, cm (derived ends from the mesh).
+
+    ``dominant`` may pass precomputed :func:`dominant_joints` of the character.
+    """
     bones = resolve_bones(bones)
-    rest = character.skeleton.rest_positions
-    verts, w = character.vertices, character.weights
-    out = torch.empty(len(bones), 2, 3)
+    rest = character.skeleton.rest_positions.numpy().astype(np.float64)
+    out = np.empty((len(bones), 2, 3))
+    verts = None
     for i, b in enumerate(bones):
         p = JOINT_INDEX[b.parent]
         out[i, 0] = rest[p]
         if b.child in JOINT_INDEX:
             out[i, 1] = rest[JOINT_INDEX[b.child]]
-        elif b.child == "head_top":
-            out[i, 1] = _derived_end(verts, w, p, JOINT_INDEX["Neck"] if b.parent == "Head" else
-                                     character.skeleton.parents[p], rest)
-        else:  # hand_end: along the forearm (the driving joint's parent segment)
-            out[i, 1] = _derived_end(verts, w, p, character.skeleton.parents[p], rest)
-    return out
+        else:  # head_top / hand_end: along the parent segment (neck / forearm direction)
+            if dominant is None:
+                dominant = dominant_joints(character.weights)
+            if verts is None:
+                verts = character.vertices.detach().cpu().numpy().astype(np.float64)
+            out[i, 1] = _derived_end(verts, dominant, p, character.skeleton.parents[p], rest)
+    return torch.from_numpy(out).float()
 
 
-def association_matrix(bones=None, neighbours: bool = True) -> torch.Tensor:
-    """(nb, 22) 0/1 matrix: the joints whose skin weight associates a triangle with each bone."""
+def association_joints(bones=None, neighbours: bool = True) -> torch.Tensor:
+    """(nb, 22) 0/1 joint mask per bone: its own joints, plus its chain neighbours when asked.
+
+    The chain neighbours are the parent of the driving joint and the children of the child joint
+    (one joint further at each end of the segment, never a sibling limb).
+    """
     bones = resolve_bones(bones)
     m = torch.zeros(len(bones), len(CANONICAL_JOINTS))
+    kids = children_of(CANONICAL_PARENTS)
     for i, b in enumerate(bones):
-        names = list(b.joints) + (list(NEIGHBOURS.get(b.name, ())) if neighbours else [])
-        for j in names:
+        for j in b.joints:
             m[i, JOINT_INDEX[j]] = 1.0
+        if neighbours:
+            p = CANONICAL_PARENTS[JOINT_INDEX[b.parent]]
+            if p >= 0:
+                m[i, p] = 1.0
+            if b.child in JOINT_INDEX:
+                for k in kids[JOINT_INDEX[b.child]]:
+                    m[i, k] = 1.0
     return m
 
 
