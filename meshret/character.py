@@ -112,7 +112,8 @@ class Character:
 def default_parts(weights: torch.Tensor) -> torch.Tensor:
     """(V,) body-part labels from the dominant joint of each vertex (see :data:`JOINT_PART`)."""
     joint_part = torch.tensor([PART_INDEX[p] for p in JOINT_PART])
-    return joint_part[weights.argmax(dim=1)]
+    # numpy's argmax: torch's is ~100x slower on this CPU for (V, 22) rows
+    return joint_part[torch.from_numpy(weights.detach().cpu().numpy().argmax(axis=1))]
 
 
 def estimate_arm_radius(vertices: torch.Tensor, weights: torch.Tensor, skeleton: Skeleton) -> float:
@@ -121,7 +122,7 @@ def estimate_arm_radius(vertices: torch.Tensor, weights: torch.Tensor, skeleton:
     Falls back to 4 % of the height when no vertex is dominated by a forearm.
     """
     rest = skeleton.rest_positions
-    dominant = weights.argmax(dim=1)
+    dominant = torch.from_numpy(weights.detach().cpu().numpy().argmax(axis=1))
     radii = []
     for side in ("Left", "Right"):
         j = JOINT_INDEX[f"{side}ForeArm"]
