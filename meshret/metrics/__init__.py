@@ -1,0 +1,20 @@
+"""Evaluation metrics (paper appendix B): joint MSE and MSE^lc, Contact Error, Penetration, plus Jitter.
+
+Functions work on tensors; the torchmetrics ``Metric`` classes accumulate over clips and are
+registered in :data:`meshret.registry.METRICS` as ``mse``, ``mse_lc``, ``contact_error``,
+``penetration`` and ``jitter``. :mod:`.posing` poses a character (FK joints, LBS vertices) for them.
+"""
+
+from .contact import ContactError, contact_distances, contact_error, kept_contact_share
+from .jitter import Jitter, jitter
+from .joints import JointMSE, LocalJointMSE, joint_mse
+from .penetration import PenetrationRatio, penetration, penetration_mask, penetration_ratio, split_body
+from .posing import joint_positions, pose_motion, pose_vertices, rest_pose
+from .winding import WindingTree, winding_number_exact
+
+__all__ = [
+    "ContactError", "contact_distances", "contact_error", "kept_contact_share",
+    "Jitter", "jitter", "JointMSE", "LocalJointMSE", "joint_mse",
+    "PenetrationRatio", "penetration", "penetration_mask", "penetration_ratio", "split_body",
+    "joint_positions", "pose_motion", "pose_vertices", "rest_pose", "WindingTree", "winding_number_exact",
+]

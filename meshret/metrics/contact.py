@@ -1,0 +1,152 @@
+"""Contact Error (paper appendix B): lost hand–body contacts, in units of each character's arm radius.
+
+Sensor pairs ``(k, l)`` between hand sensors ``k`` (observers) and body sensors ``l`` (targets). In
+the source motion on character A, the pairs closer than the arm diameter ``d_src = 2 R_A`` at frame
+``t`` are the contacts. For each contact the same pair is looked up in the retargeted motion on
+character B, and with ``a = ‖d_A‖ / R_A`` and ``b = ‖d̂_B‖ / R_B`` (each distance normalised by its
+own character's arm radius)::
+
+    error = (a − b)²   if b > a   (the pair drifted apart: the contact was lost or loosened)
+            0          otherwise  (kept, or closer)
+
+Contact Error is the mean over all contact pairs of all frames (0, with a count of 0, when the
+source has no contact). Note: the case condition typeset in the appendix (``a > b``) is the reverse
+of its own text ("If the distance between these sensor pairs in the retargeted motion exceeded that
+in the source action, we calculated the MSE ... otherwise, the contact error was zero") and of the
+design notes; we follow the text: only pairs that got *farther* apart count. With the typeset
+condition the metric would reward losing contacts and penalise pressing hands onto the body.
+
+A pair counts only where both sensors are valid on both characters (a sensor whose ray missed the
+mesh is invalid); a sensor paired with itself is skipped.
+"""
+
+from __future__ import annotations
+
+import torch
+from torchmetrics import Metric
+
+from ..registry import METRICS
+
+
+def _valid(v, shape_ts) -> torch.Tensor:
+    """Valid masks as (N, T, S) bool, from (S,), (T, S) or (*B, T, S)."""
+    N, T, S = shape_ts
+    if v is None:
+        return torch.ones(1, 1, S, dtype=torch.bool)
+    v = torch.as_tensor(v, dtype=torch.bool)
+    if v.ndim == 1:
+        return v.reshape(1, 1, S)
+    if v.ndim == 2:
+        return v.reshape(1, T, S)
+    return v.reshape(N, T, S)
+
+
+def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
+                      radius_src: float = 1.0, radius_tgt: float = 1.0, frames_per_step: int = 64):
+    """Normalised distances of the source contact pairs in the source and the retargeted motion.
+
+    Args:
+        src_pos: (*B, T, S, 3) posed sensor positions of the source motion on character A, cm.
+        tgt_pos: (*B, T, S, 3) the same sensors on character B in the retargeted motion, cm.
+        observers: hand sensor indices (K,); targets: body sensor indices (L,).
+        valid_src, valid_tgt: (S,), (T, S) or (*B, T, S) bool sensor validity on A and on B.
+        radius_src, radius_tgt: arm radii R_A, R_B, cm.
+        frames_per_step: frames handled at once (bounds the (T, K, L) temporaries).
+
+    Returns:
+        ``a``, ``b``: (n_pairs,) normalised distances ``‖d_A‖ / R_A`` and ``‖d̂_B‖ / R_B`` of every
+        contact pair (``‖d_A‖ < 2 R_A``) over all clips and frames.
+    """
+    src_pos = torch.as_tensor(src_pos, dtype=torch.float32)
+    tgt_pos = torch.as_tensor(tgt_pos, dtype=torch.float32, device=src_pos.device)
+    if src_pos.shape != tgt_pos.shape:
+        raise ValueError(f"contact: source and target sensors differ in shape: {tuple(src_pos.shape)} "
+                         f"vs {tuple(tgt_pos.shape)}")
+    T, S = src_pos.shape[-3], src_pos.shape[-2]
+    src = src_pos.reshape(-1, T, S, 3)
+    tgt = tgt_pos.reshape(-1, T, S, 3)
+    N = src.shape[0]
+    dev = src.device
+    obs = torch.as_tensor(observers, dtype=torch.int64).reshape(-1).to(dev)
+    tar = torch.as_tensor(targets, dtype=torch.int64).reshape(-1).to(dev)
+    valid = _valid(valid_src, (N, T, S)).to(dev) & _valid(valid_tgt, (N, T, S)).to(dev)
+    valid = valid.expand(N, T, S)
+    not_self = obs[:, None] != tar[None, :]  # (K, L)
+    a_all, b_all = [src.new_zeros(0)], [src.new_zeros(0)]
+    for s in range(0, T, frames_per_step):
+        sl = slice(s, s + frames_per_step)
+        dA = torch.cdist(src[:, sl, obs], src[:, sl, tar]) / radius_src  # (N, t, K, L)
+        dB = torch.cdist(tgt[:, sl, obs], tgt[:, sl, tar]) / radius_tgt
+        v = valid[:, sl]
+        ok = v[..., obs, None] & v[..., None, tar] & not_self
+        contact = ok & (dA < 2.0)
+        a_all.append(dA[contact])
+        b_all.append(dB[contact])
+    return torch.cat(a_all), torch.cat(b_all)
+
+
+def contact_error(src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
+                  radius_src: float = 1.0, radius_tgt: float = 1.0) -> tuple[torch.Tensor, int]:
+    """Contact Error and the number of contact pairs it averages over (see the module docstring).
+
+    Returns:
+        ``(error, n_pairs)``: a scalar tensor (0 when there are no contact pairs) and an int.
+    """
+    a, b = contact_distances(src_pos, tgt_pos, observers, targets, valid_src, valid_tgt, radius_src, radius_tgt)
+    n = int(a.numel())
+    if n == 0:
+        return a.new_zeros(()), 0
+    return lost_contact_errors(a, b).mean(), n
+
+
+def lost_contact_errors(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Per-pair error ``(a − b)²`` where ``b > a``, else 0."""
+    return torch.where(b > a, (a - b) ** 2, torch.zeros_like(a))
+
+
+def kept_contact_share(src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
+                       radius_src: float = 1.0, radius_tgt: float = 1.0,
+                       tolerance: float = 0.5) -> tuple[torch.Tensor, int]:
+    """Share of the source contact pairs kept in the output: ``|b − a| ≤ tolerance`` (in arm radii).
+
+    Returns ``(share, n_pairs)``; the share is 1 when there are no contact pairs (nothing was lost).
+    """
+    a, b = contact_distances(src_pos, tgt_pos, observers, targets, valid_src, valid_tgt, radius_src, radius_tgt)
+    n = int(a.numel())
+    if n == 0:
+        return a.new_ones(()), 0
+    return ((b - a).abs() <= tolerance).float().mean(), n
+
+
+@METRICS.register("contact_error")
+class ContactError(Metric):
+    """Contact Error accumulated over clips: sum of per-pair errors over the number of contact pairs.
+
+    ``update(src_pos, tgt_pos, observers, targets, valid_src, valid_tgt, radius_src, radius_tgt)``
+    with the arguments of :func:`contact_error`. ``compute()`` is 0 when no contact was seen;
+    ``pairs`` holds the count.
+    """
+
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_state("error_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("pairs", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update(self, src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
+               radius_src: float = 1.0, radius_tgt: float = 1.0) -> None:
+        a, b = contact_distances(torch.as_tensor(src_pos).detach().cpu(), torch.as_tensor(tgt_pos).detach().cpu(),
+                                 observers, targets,
+                                 None if valid_src is None else torch.as_tensor(valid_src).cpu(),
+                                 None if valid_tgt is None else torch.as_tensor(valid_tgt).cpu(),
+                                 float(radius_src), float(radius_tgt))
+        self.error_sum += lost_contact_errors(a, b).double().sum().to(self.error_sum.device)
+        self.pairs += a.numel()
+
+    def compute(self) -> torch.Tensor:
+        if self.pairs == 0:
+            return torch.tensor(0.0)
+        return (self.error_sum / self.pairs).float()

@@ -1,0 +1,64 @@
+"""Jitter: mean joint acceleration magnitude, normalised by height.
+
+``Jitter = mean_{t, j} ‖x_{t+1} − 2 x_t + x_{t−1}‖ · fps² / h``: the norm of the second finite
+difference of the global joint positions (cm), times fps² (so cm/s²), divided by the character
+height (cm); the unit is 1/s². Averaged over joints and the ``T − 2`` interior frames (clips
+shorter than three frames contribute nothing). Constant-velocity motion gives 0.
+"""
+
+from __future__ import annotations
+
+import torch
+from torchmetrics import Metric
+
+from ..registry import METRICS
+
+
+def joint_accelerations(positions: torch.Tensor, fps: float) -> torch.Tensor:
+    """(*B, T, J, 3) joint positions, cm -> (*B, T − 2, J) acceleration magnitudes, cm/s²."""
+    x = torch.as_tensor(positions, dtype=torch.float32)
+    acc = x[..., 2:, :, :] - 2.0 * x[..., 1:-1, :, :] + x[..., :-2, :, :]
+    return acc.norm(dim=-1) * float(fps) ** 2
+
+
+def _per_clip(value, lead: tuple[int, ...]) -> torch.Tensor:
+    v = torch.as_tensor(value, dtype=torch.float32)
+    return v.reshape(v.shape + (1,) * (len(lead) + 2 - v.ndim)) if v.ndim else v
+
+
+def jitter_values(positions: torch.Tensor, height, fps: float = 30.0) -> torch.Tensor:
+    """(*B, T, J, 3) -> (*B, T − 2, J) acceleration magnitudes over height, 1/s² (``height``: number or (*B,))."""
+    a = joint_accelerations(positions, fps)
+    return a / _per_clip(height, tuple(a.shape[:-2])).to(a.device)
+
+
+def jitter(positions: torch.Tensor, height, fps: float = 30.0) -> torch.Tensor:
+    """Mean of :func:`jitter_values` (0 for clips shorter than three frames)."""
+    v = jitter_values(positions, height, fps)
+    return v.mean() if v.numel() else v.new_zeros(())
+
+
+@METRICS.register("jitter")
+class Jitter(Metric):
+    """``update(positions, height, fps)`` with (*B, T, J, 3) global joint positions; mean over joints and frames."""
+
+    is_differentiable = True
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, fps: float = 30.0, **kwargs):
+        super().__init__(**kwargs)
+        self.fps = fps
+        self.add_state("value_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update(self, positions: torch.Tensor, height, fps: float | None = None) -> None:
+        v = jitter_values(torch.as_tensor(positions).detach().cpu(), torch.as_tensor(height).detach().cpu(),
+                          self.fps if fps is None else fps)
+        self.value_sum += v.double().sum().to(self.value_sum.device)
+        self.count += v.numel()
+
+    def compute(self) -> torch.Tensor:
+        if self.count == 0:
+            return torch.tensor(0.0)
+        return (self.value_sum / self.count).float()
