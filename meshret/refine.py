@@ -107,6 +107,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
             sel = field.select(posed_src[:, sl], src["sensor_valid"], parts)
             field_src = field.compute(posed_src[:, sl], sel, src["sensor_valid"], tgt["sensor_valid"], coords,
                                       height=src["height"])
+            if hasattr(field, "clean_source"):
+                field_src = field.clean_source(field_src, posed_src[:, sl], src["arm_radius"])
         posed = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root[None, sl], tgt["offsets"], CANONICAL_PARENTS)
         field_pred = field.compute(posed, sel, tgt["sensor_valid"], src["sensor_valid"], coords, height=tgt["height"])
         terms = {"dmi": dmi({"field_src": field_src, "field_pred": field_pred})}

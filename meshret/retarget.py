@@ -60,6 +60,7 @@ class Retargeter:
             raise MeshretError(f"overlap ({self.overlap}) must be smaller than the window ({self.window})")
         self.layout = task.layout if task is not None else layout
         self._field = task.field if task is not None else field
+        self._refine_field = None
 
     @classmethod
     def from_checkpoint(cls, path, **kwargs) -> "Retargeter":
@@ -79,11 +80,18 @@ class Retargeter:
 
     @property
     def field(self):
-        if self._field is None:
-            from .registry import FIELDS, SENSOR_LAYOUTS
+        """The field refinement keeps: a clean-target DMI field (issue 8) matching the model's pairs."""
+        if self._refine_field is None:
+            from .fields.dmi import DMIField
+            from .registry import SENSOR_LAYOUTS
 
-            self._field = FIELDS.build({"type": "dmi"}, layout=SENSOR_LAYOUTS.build(self.layout))
-        return self._field
+            f = self._field
+            layout = f.layout if f is not None and f.layout is not None else SENSOR_LAYOUTS.build(self.layout)
+            L = getattr(f, "L", 20)
+            ratio = getattr(f, "proximal_ratio", 0.5)
+            groups = dict(f.groups) if f is not None else None
+            self._refine_field = DMIField(L=L, proximal_ratio=ratio, groups=groups, clean=True, layout=layout)
+        return self._refine_field
 
     # ------------------------------------------------------------------------------------------------
     def _windows(self, T: int) -> list[int]:

@@ -98,6 +98,8 @@ class MeshRetTask(L.LightningModule):
         selection = self.field.select(posed_src, src["sensor_valid"], self.parts)
         field_src = self.field.compute(posed_src, selection, src["sensor_valid"], tgt["sensor_valid"], self.coords,
                                        height=src["height"])
+        if hasattr(self.field, "clean_source"):
+            field_src = self.field.clean_source(field_src, posed_src, src["arm_radius"])
         out = self.net(q_src, root_src, field_src, src["sensors"], src["sensor_valid"], tgt["sensors"],
                        tgt["sensor_valid"], self.coords, self.parts, src["height"], tgt["height"], src["hip_height"],
                        tgt["hip_height"])
@@ -151,48 +153,67 @@ class MeshRetTask(L.LightningModule):
         return [opt_g, opt_d]
 
     # -- validation -----------------------------------------------------------------------------------
-    def validation_step(self, batch, batch_idx, dataloader_idx=0):
+    def on_validation_epoch_start(self) -> None:
+        self._val_acc: dict[str, list[float]] = {}
+
+    def _accumulate(self, key: str, total: float, count: float) -> None:
+        acc = self._val_acc.setdefault(key, [0.0, 0.0])
+        acc[0] += total
+        acc[1] += count
+
+    def contact_error_batch(self, posed_src, posed_tgt, src: dict, tgt: dict) -> tuple[float, int]:
+        """Summed appendix-B contact error and pair count over a batch (hand sensors vs body sensors)."""
         from .metrics.contact import contact_error
 
+        err_sum, n_sum = 0.0, 0
+        for b in range(posed_src.shape[0]):
+            err, n = contact_error(posed_src[b, :, :, 0], posed_tgt[b, :, :, 0], self._hand_sensors, self._body_sensors,
+                                   src["sensor_valid"][b], tgt["sensor_valid"][b], src["arm_radius"][b],
+                                   tgt["arm_radius"][b])
+            err_sum += float(err) * int(n)
+            n_sum += int(n)
+        return err_sum, n_sum
+
+    def validation_step(self, batch, batch_idx, dataloader_idx=0):
         split = self.val_split_names()[dataloader_idx]
         ctx = self.loss_context(batch)
         total, parts = self.losses(ctx)
         B = batch["q_src"].shape[0]
-        self.log(f"val/{split}/loss", total, batch_size=B, add_dataloader_idx=False)
-        # Copy baseline: the source's rotations on the target
-        copy_root = ctx["root_pred"]
-        tgt = ctx["tgt"]
+        self._accumulate(f"{split}/loss", float(total) * B, B)
+        for k, v in parts.items():
+            if "/" not in k and k != "total":
+                self._accumulate(f"{split}/{k}", float(v) * B, B)
+        tgt, src = ctx["tgt"], ctx["src"]
         posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], rotation_6d_to_matrix(batch["q_src"]),
-                                  copy_root, tgt["offsets"], CANONICAL_PARENTS)
-        src = ctx["src"]
-        for name, posed in (("model", ctx["posed_pred"]), ("copy", posed_copy)):
-            err_sum, n_sum = 0.0, 0
-            for b in range(B):
-                err, n = contact_error(ctx["posed_src"][b, :, :, 0], posed[b, :, :, 0], self._hand_sensors,
-                                       self._body_sensors, src["sensor_valid"][b], tgt["sensor_valid"][b],
-                                       src["arm_radius"][b], tgt["arm_radius"][b])
-                err_sum += float(err) * int(n)
-                n_sum += int(n)
-            ce = err_sum / max(n_sum, 1)
-            self.log(f"val/{split}/contact_error" + ("" if name == "model" else "_copy"), ce, batch_size=B,
-                     add_dataloader_idx=False)
-            self.log("val/contact_error" + ("" if name == "model" else "_copy"), ce, batch_size=B,
-                     add_dataloader_idx=False)
+                                  ctx["root_pred"], tgt["offsets"], CANONICAL_PARENTS)
+        for suffix, posed in (("", ctx["posed_pred"]), ("_copy", posed_copy)):
+            e, n = self.contact_error_batch(ctx["posed_src"], posed, src, tgt)
+            self._accumulate(f"{split}/contact_error{suffix}", e, n)
         if batch["has_gt"].any():
             from .kinematics import forward_kinematics
 
             gt = batch["has_gt"]
-            offs = tgt["offsets"][gt]
-            _, p_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"][gt]), batch["root_gt"][gt], offs[:, None],
+            offs = tgt["offsets"][gt][:, None]
+            _, p_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"][gt]), batch["root_gt"][gt], offs,
                                          CANONICAL_PARENTS)
-            _, p_hat = forward_kinematics(rotation_6d_to_matrix(ctx["q_pred"][gt]), ctx["root_pred"][gt], offs[:, None],
-                                          CANONICAL_PARENTS)
-            h = tgt["height"][gt][:, None, None]
-            mse = (((p_gt - p_hat) ** 2).sum(-1) / h).mean()
-            self.log(f"val/{split}/mse", mse, batch_size=int(gt.sum()), add_dataloader_idx=False)
-            self.log("val/mse", mse, batch_size=int(gt.sum()), add_dataloader_idx=False)
-        for k, v in parts.items():
-            self.log(f"val/{split}/{k}", v, batch_size=B, add_dataloader_idx=False)
+            for suffix, q in (("", ctx["q_pred"]), ("_copy", batch["q_src"])):
+                _, p_hat = forward_kinematics(rotation_6d_to_matrix(q[gt]), ctx["root_pred"][gt], offs, CANONICAL_PARENTS)
+                h = tgt["height"][gt][:, None, None]
+                mse = (((p_gt - p_hat) ** 2).sum(-1) / h).mean(dim=(1, 2))
+                self._accumulate(f"{split}/mse{suffix}", float(mse.sum()), int(gt.sum()))
+
+    def on_validation_epoch_end(self) -> None:
+        overall: dict[str, list[float]] = {}
+        for key, (total, count) in sorted(self._val_acc.items()):
+            if count:
+                self.log(f"val/{key}", total / count, sync_dist=True)
+            metric = key.split("/", 1)[1]
+            o = overall.setdefault(metric, [0.0, 0.0])
+            o[0] += total
+            o[1] += count
+        for metric, (total, count) in overall.items():
+            if count:
+                self.log(f"val/{metric}", total / count, prog_bar=metric == "contact_error", sync_dist=True)
 
     # -- checkpoints ----------------------------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict) -> None:

@@ -11,7 +11,7 @@ data:
   epoch_length: 2048    # training windows per epoch
   val_per_split: 16
 layout: {type: paper}   # 18 bones x 4 l x 4 phi = 288 sensors
-field: {type: dmi, L: 20, proximal_ratio: 0.5}
+field: {type: dmi, L: 20, proximal_ratio: 0.5, clean: false}
 model: {type: meshret, d_model: 256, layers: 8, heads: 4, ff: 256, pointnet_layers: 6}
 discriminator: {type: temporal_conv}
 losses:
@@ -34,7 +34,7 @@ trainer:
   limit_val_batches: 1.0
   fast_dev_run: false
   enable_progress_bar: true
-logger: {type: csv, mode: offline, project: meshret}
+logger: {type: csv, mode: offline, project: meshret, group: null, name: null}
 checkpoint: {every_n_train_steps: 0, save_last: true}
 plugins: []
 threads: 0              # torch CPU threads (0: leave torch's default)

@@ -2,11 +2,21 @@ _base_: meshret
 description: "Small and fast - trains on the embedded default on a 2-core CPU in about 10 minutes."
 data:
   dataset: {type: procedural, n_characters: 12, variations: 2, seed: 0}
-  batch_size: 16
-  epoch_length: 512
+  batch_size: 8
+  epoch_length: 320
   val_per_split: 12
-model: {type: meshret, d_model: 64, layers: 2, heads: 4, ff: 128, pointnet_layers: 3}
+layout: {type: phi_half}        # 144 sensors: 4x fewer DMI pairs than the paper's 288
+field: {type: dmi, L: 8, proximal_ratio: 0.5}
+model:
+  type: meshret
+  d_model: 64
+  layers: 2
+  heads: 4
+  ff: 128
+  pointnet_layers: 3
+  dropout: 0.0
+  dmi: {type: dmi_pointnet, widths: [32, 32, 64]}
 discriminator: {type: temporal_conv, channels: 64, layers: 2}
 optim: {lr: 1.0e-3, disc_lr: 1.0e-4}
-trainer: {max_epochs: 6}
+trainer: {max_epochs: 8}
 threads: 2

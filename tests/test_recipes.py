@@ -18,12 +18,13 @@ ABLATIONS = {
     "proximal_50": set(),  # the paper's default ratio: identical to meshret
     "proximal_25": {"field.proximal_ratio"},
     "proximal_0": {"field.proximal_ratio"},
+    "meshret_clean": {"field.clean", "losses.penetration"},
 }
 
 
 def test_all_recipes_load():
     names = list_recipes()
-    for n in ["meshret", "quickstart", "mixamo", *ABLATIONS]:
+    for n in ["meshret", "quickstart", "mixamo", "meshret_clean", *ABLATIONS]:
         assert n in names
         load_recipe(n)
 

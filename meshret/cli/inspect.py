@@ -10,6 +10,11 @@ from ..errors import FileFormatError, JointMappingError
 def add_arguments(p) -> None:
     p.add_argument("path", help="a .npz, .glb/.gltf, .bvh or .fbx file")
     p.add_argument("--mapping", help="joint mapping file (YAML/JSON {canonical: rig_name})")
+    p.add_argument("--character", help="for a motion: its performing character; prints the source diagnosis "
+                                       "(arm penetration per frame)")
+    p.add_argument("--json", help="write the diagnosis (summary and per-frame curve) to this JSON file")
+    p.add_argument("--step", type=int, default=2, help="diagnose every N-th frame (default 2)")
+    p.add_argument("--sensors", help="for a character: render its sensors (valid/invalid) to this PNG")
 
 
 def _mapping_lines(jmap) -> list[str]:
@@ -72,4 +77,33 @@ def describe(path, mapping=None) -> str:
 
 def run(args) -> int:
     print(describe(args.path, mapping=args.mapping))
+    if args.sensors:
+        from .. import io
+        from ..sensors import extract_sensors
+        from ..sensors.render import render_sensors
+
+        ch = io.load_character(args.path, mapping=args.mapping)
+        render_sensors(ch, extract_sensors(ch), args.sensors)
+        print(f"wrote {args.sensors}")
+    if args.character:
+        import json
+        import os
+
+        from .. import io
+        from ..diagnosis import diagnose
+
+        ch = io.load_character(args.character)
+        motion = io.load_motion(args.path, mapping=args.mapping)
+        diag = diagnose(ch, motion, step=args.step)
+        s = diag.summary()
+        print(f"source diagnosis on {ch.name} ({s['frames_evaluated']} frames): arm vertices inside the body "
+              f"{100 * s['mean_ratio']:.1f} % on average, {100 * s['max_ratio']:.1f} % at worst, "
+              f"{100 * s['frames_over_1pct']:.0f} % of frames above 1 %, deepest {s['max_depth_cm']:.1f} cm; "
+              + ("PENETRATING source (use a clean-target recipe or --refine)" if s["penetrating"] else "clean source"))
+        if args.json:
+            tmp = args.json + ".tmp"
+            with open(tmp, "w") as f:
+                json.dump(diag.to_dict(), f)
+            os.replace(tmp, args.json)
+            print(f"wrote {args.json}")
     return 0

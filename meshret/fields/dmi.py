@@ -27,15 +27,27 @@ class DMIField(PairField):
         L: target sensors per target part (paper: 20).
         proximal_ratio: fraction of the L that are the nearest; the rest are the farthest.
         groups: ``{observer part: [target parts]}`` (default: the paper's four groups).
-        clean: reserved (accepted and ignored; kept for recipe compatibility).
+        clean: turn the source's interpenetrating near pairs into contact pairs before the consistency
+            loss (see :mod:`meshret.fields.clean`); off in the paper-faithful ``meshret`` recipe.
+        clean_margin: cm above the observer's tangent plane a cleaned pair is put at.
         layout: sensor layout giving the default parts and coordinates (default ``paper``).
     """
 
     columns_geometry = ("d_n", "d_t", "d_b")
 
-    def __init__(self, L: int = 20, proximal_ratio: float = 0.5, groups=None, clean: bool = False, layout="paper"):
+    def __init__(self, L: int = 20, proximal_ratio: float = 0.5, groups=None, clean: bool = False,
+                 clean_margin: float = 0.3, layout="paper"):
         super().__init__(L, proximal_ratio, groups, layout)
         self.clean = bool(clean)
+        self.clean_margin = float(clean_margin)
+
+    def clean_source(self, field, posed, arm_radius):
+        """The source field, cleaned when ``clean`` is on (reach: two arm radii)."""
+        if not self.clean:
+            return field
+        from .clean import clean_field
+
+        return clean_field(field, posed, 2 * arm_radius, self.clean_margin)
 
     def geometry(self, p_i, frames_i, p_j, height=None):
         """(B, T, K, 3), (B, T, K, 3, 3), (B, T, K, M, 3) -> (B, T, K, M, 3) d in cm."""
