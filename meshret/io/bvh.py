@@ -531,11 +531,32 @@ def _writer_layout(rig: SourceRig, local: np.ndarray):
     return channels, offsets, end_sites, local
 
 
-def _frames_from_locals(local: np.ndarray, channels, offsets, names) -> np.ndarray:
+def _dfs_order(parents) -> list[int]:
+    """Joints in the depth-first order the HIERARCHY section lists them (and the frame columns follow)."""
+    children: list[list[int]] = [[] for _ in parents]
+    for j, p in enumerate(parents):
+        if p >= 0:
+            children[p].append(j)
+    order: list[int] = []
+
+    def visit(j):
+        order.append(j)
+        for c in children[j]:
+            visit(c)
+
+    for j, p in enumerate(parents):
+        if p < 0:
+            visit(j)
+    return order
+
+
+def _frames_from_locals(local: np.ndarray, channels, offsets, names, order=None) -> np.ndarray:
+    """Frame columns in hierarchy (depth-first) order: a rig stored in another order is written correctly."""
     T, J = local.shape[:2]
     cols = []
     frozen = []
-    for j, chans in enumerate(channels):
+    for j in (order if order is not None else range(J)):
+        chans = channels[j]
         trans = local[:, j, :3, 3]
         rot_ch = [c for c in chans if c.endswith("rotation")]
         ang = _euler(local[:, j, :3, :3], rot_ch) if T else np.zeros((0, len(rot_ch)))
@@ -599,7 +620,7 @@ def write_bvh(path, rig: SourceRig, local_tf, fps: float) -> None:
         raise InvalidValueError(f"{path}: fps must be positive, got {fps}")
 
     channels, offsets, end_sites, local = _writer_layout(rig, local_tf)
-    frames = _frames_from_locals(local, channels, offsets, rig.names)
+    frames = _frames_from_locals(local, channels, offsets, rig.names, _dfs_order(rig.parents))
 
     out = io.StringIO()
     out.write("HIERARCHY\n")

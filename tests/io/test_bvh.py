@@ -379,3 +379,23 @@ def test_writer_warns_when_channels_cannot_hold_the_motion(tmp_path):
     with pytest.warns(UserWarning, match="cannot hold their whole motion"):
         write_bvh_motion(tmp_path / "w.bvh", short, m.skeleton.offsets.numpy() * 1.1, m.rig, m.joint_map)
     assert read_bvh_motion(tmp_path / "w.bvh").num_frames == 5
+
+
+def test_npz_rig_round_trip_keeps_joint_positions(tmp_path):
+    """A rig stored in an order other than depth-first (the npz/canonical order) is written correctly."""
+    import numpy as np
+    import torch
+
+    import meshret
+    from meshret.io.bvh import write_bvh_motion
+    from meshret.kinematics import forward_kinematics
+    from meshret.skeleton import CANONICAL_PARENTS
+
+    ch = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).slice(0, 40)
+    out = tmp_path / "on_npz_rig.bvh"
+    write_bvh_motion(out, m, ch.skeleton.offsets, ch.rig, ch.joint_map)
+    back = meshret.load_motion(out)
+    _, p0 = forward_kinematics(m.matrices(), m.root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    _, p1 = forward_kinematics(back.matrices(), back.root, back.skeleton.offsets, CANONICAL_PARENTS)
+    assert float((p0 - p1).abs().max()) < 1e-3
