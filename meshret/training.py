@@ -30,14 +30,11 @@ class AtomicCheckpointIO:
 
 
 def import_plugins(modules) -> None:
-    """Import the recipe's ``plugins: [module, ...]`` (unpackaged component modules)."""
-    import importlib
+    """Import the recipe's ``plugins: [module, ...]`` (unpackaged component modules), attributed to
+    ``plugins: <module>`` (see :func:`meshret.plugins.import_module_plugins`)."""
+    from .plugins import import_module_plugins
 
-    for m in modules or []:
-        try:
-            importlib.import_module(m)
-        except ImportError as exc:
-            raise ConfigError(f"plugins: cannot import {m!r} ({exc})") from exc
+    import_module_plugins(modules)
 
 
 def make_datamodule(recipe: dict):

@@ -2,7 +2,7 @@ description: "The paper's settings (MeshRet, NeurIPS 2024) on the embedded proce
 seed: 0
 run_dir: runs
 data:
-  dataset: {type: procedural, n_characters: 24, variations: 3, seed: 0}
+  dataset: {type: procedural, n_characters: 24, variations: 3, seed: 0, workers: null}
   split: {unseen_characters: 0.25, unseen_motions: 0.2, seed: 0}
   window: 30            # random 30-frame windows at 30 fps
   batch_size: 32
@@ -13,7 +13,7 @@ data:
 layout: {type: paper}   # 18 bones x 4 l x 4 phi = 288 sensors
 field: {type: dmi, L: 20, proximal_ratio: 0.5, clean: false}
 model: {type: meshret, d_model: 256, layers: 8, heads: 4, ff: 256, pointnet_layers: 6}
-discriminator: {type: temporal_conv}
+discriminator: {type: temporal_conv, channels: 256, layers: 3}
 losses:
   rec: {type: rec, weight: 1.0}
   dmi: {type: dmi, weight: 5.0}

@@ -1,7 +1,7 @@
 _base_: meshret
 description: "Small and fast - trains on the embedded default on a 2-core CPU in about 10 minutes."
 data:
-  dataset: {type: procedural, n_characters: 12, variations: 2, seed: 0}
+  dataset: {type: procedural, n_characters: 12, variations: 2, seed: 0, workers: null}
   batch_size: 8
   epoch_length: 320
   val_per_split: 12

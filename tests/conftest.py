@@ -44,9 +44,9 @@ def mixamo_clips() -> list[str]:
 TINY_DATA = ["data.dataset.n_characters=4", "data.dataset.variations=1", "data.dataset.workers=1",
              "data.batch_size=2", "data.window=8", "data.epoch_length=4", "data.val_per_split=2",
              "data.split.unseen_characters=0.25", "data.split.unseen_motions=0.2"]
-TINY_MODEL = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "model.pointnet_layers=2",
+TINY_MODEL = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "model.pointnet_layers=3",
               "discriminator.channels=8", "discriminator.layers=1", "field.L=4"]
-TINY_TRAINER = ["trainer.max_steps=2", "trainer.max_epochs=1", "trainer.limit_val_batches=1",
+TINY_TRAINER = ["trainer.max_steps=-1", "trainer.max_epochs=1", "trainer.limit_val_batches=1",
                 "trainer.enable_progress_bar=false", "threads=1"]
 
 

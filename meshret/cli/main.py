@@ -15,6 +15,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fit": ("fit", "train a retargeter: meshret fit recipe=NAME key=value ..."),
     "recipes": ("recipes", "list the recipes with one-line descriptions"),
     "retarget": ("retarget", "retarget a clip from one character onto another (BVH and/or GLB out)"),
+    "render": ("render", "render a source clip beside its retargeting: a GIF/MP4 video and/or a PNG contact sheet"),
+    "evaluate": ("evaluate", "evaluate checkpoints on the four splits (Source, Copy, models): the paper's Table 1"),
+    "components": ("components", "list the registered components (layouts, fields, losses, ...) and their plugins"),
+    "sweep": ("sweep", "run a W&B-format sweep file locally, one process per point: meshret sweep FILE.yaml"),
 }
 
 

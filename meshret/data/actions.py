@@ -78,7 +78,7 @@ class ActionPlan:
 # --- base poses --------------------------------------------------------------------------------------
 
 
-def arms_down(angle: float = 72.0, elbow: float = 12.0, spread: float = 0.0) -> dict:
+def arms_down(angle: float = 50.0, elbow: float = 12.0, spread: float = 0.0) -> dict:
     """Relaxed arms hanging at ``angle`` degrees below horizontal, elbows bent forward by ``elbow``."""
     return {
         "LeftArm": (0.0, spread, -angle), "RightArm": (0.0, -spread, angle),
@@ -154,13 +154,13 @@ def clap(rng, duration):
     forward, up = rng.uniform(0.35, 0.55), rng.uniform(-0.1, 0.15)
     n_claps = int(rng.integers(2, 5))
     gap = rng.uniform(14, 26)
-    keys = [Keyframe(0.0, arms_down(rng.uniform(65, 78)))]
+    keys = [Keyframe(0.0, arms_down(rng.uniform(42, 55)))]
     t0, t1 = rng.uniform(0.4, 0.6), duration - rng.uniform(0.4, 0.6)
     times = np.linspace(t0, t1, 2 * n_claps + 1)
     for i, t in enumerate(times):
         g = 0.0 if i % 2 == 1 else gap
         keys.append(Keyframe(float(t), {}, {"both": MeetGoal(forward=forward, up=up, gap=g)}))
-    keys.append(Keyframe(duration, arms_down(rng.uniform(65, 78))))
+    keys.append(Keyframe(duration, arms_down(rng.uniform(42, 55))))
     return keys, {"forward": forward, "up": up, "claps": n_claps}
 
 
@@ -216,7 +216,7 @@ def arms_crossed(rng, duration):
                 "right": SurfaceGoal("LeftArm", l, 1.75 * math.pi, 0.3 + off)}
 
     def base(stage):
-        return merge(arms_down(70, 90 if stage else 12))
+        return merge(arms_down(55 if stage else 50, 90 if stage else 12))
 
     return _contact_clip(rng, goals, base, duration, approach=4.0), {"l": l}
 
@@ -278,7 +278,7 @@ def hands_behind_head(rng, duration):
         return {"left": SurfaceGoal("Head", l, math.pi + spread, 0.3 + off), "right": SurfaceGoal("Head", l, math.pi - spread, 0.3 + off)}
 
     def base(stage):
-        return arms_down(-10 if stage else 72, 120 if stage else 12)
+        return arms_down(-10 if stage else 50, 120 if stage else 12)
 
     return _contact_clip(rng, goals, base, duration), {"l": l}
 
@@ -309,15 +309,15 @@ def walk_in_place(rng, duration):
     keys = []
     for i, t in enumerate(np.linspace(0, duration, 2 * steps + 1)):
         phase = i % 4  # 0 both down, 1 left up, 2 both down, 3 right up
-        pose = arms_down(72, 15)
+        pose = arms_down(50, 15)
         if phase in (1, 3):
             leg = "Left" if phase == 1 else "Right"
             other = "Right" if phase == 1 else "Left"
             pose[f"{leg}UpLeg"] = (-lift, 0, 0)
             pose[f"{leg}Leg"] = (1.6 * lift, 0, 0)
             sgn = 1 if phase == 1 else -1
-            pose["LeftArm"] = (sgn * swing, 0, -72)
-            pose["RightArm"] = (-sgn * swing, 0, 72)
+            pose["LeftArm"] = (sgn * swing, 0, -50)
+            pose["RightArm"] = (-sgn * swing, 0, 50)
             del other
         keys.append(Keyframe(float(t), pose))
     return keys, {"lift": lift, "steps": steps}
@@ -344,7 +344,7 @@ def idle(rng, duration):
     keys = []
     for i, t in enumerate(np.linspace(0, duration, 2 * n + 1)):
         sgn = 1 if i % 2 else -1
-        keys.append(Keyframe(float(t), merge(arms_down(72 + sgn, 12 + 2 * sgn), spine_bend(side=sgn * sway),
+        keys.append(Keyframe(float(t), merge(arms_down(50 + sgn, 12 + 2 * sgn), spine_bend(side=sgn * sway),
                                              {"Head": (0, sgn * 2 * sway, 0)})))
     return keys, {"sway": sway}
 

@@ -1,0 +1,175 @@
+"""``meshret evaluate``: aggregation, per-pair metrics, the printed table against the JSON, the CLI on tiny data."""
+
+import json
+import re
+
+import pytest
+
+from meshret.data.splits import SPLITS
+from meshret.evaluate import METRICS, aggregate, format_table, pair_rows, to_markdown, write_outputs
+from tests.conftest import TINY_DATA, TINY_MODEL, TINY_TRAINER
+from tests.test_fit_cli import run_cli
+
+
+def plus(overrides):
+    """``+key=value``: sets a key whether or not the recipe already has it (the tiny lists run on any recipe)."""
+    return [o if o.startswith("+") else "+" + o for o in overrides]
+
+
+def stat(value, n):
+    return {"value": value, "n": n}
+
+
+def record(split, **rows):
+    full = {r: {m: stat(None, 0) for m in METRICS} for r in rows}
+    for r, metrics in rows.items():
+        full[r].update({m: stat(*v) for m, v in metrics.items()})
+    return {"split": split, "rows": full}
+
+
+# -- aggregation ---------------------------------------------------------------------------------------
+def test_aggregate_pools_within_a_split_and_averages_splits():
+    pairs = [
+        record("UC+UM", Source={"contact_error": (0.0, 10), "jitter": (1.0, 100)},
+               Copy={"mse": (2.0, 30), "contact_error": (1.0, 10), "penetration": (4.0, 5), "jitter": (3.0, 100)}),
+        record("UC+UM", Source={"contact_error": (0.0, 30), "jitter": (2.0, 300)},
+               Copy={"mse": (None, 0), "contact_error": (3.0, 30), "penetration": (8.0, 15), "jitter": (5.0, 300)}),
+        record("SC+SM", Source={"contact_error": (0.0, 0), "jitter": (4.0, 10)},
+               Copy={"mse": (1.0, 10), "contact_error": (0.0, 0), "penetration": (2.0, 5), "jitter": (6.0, 10)}),
+    ]
+    out = aggregate(pairs, ["Source", "Copy"])
+    assert set(out["splits"]) == set(SPLITS)
+    uc = out["splits"]["UC+UM"]
+    assert uc["Copy"]["mse"] == pytest.approx(2.0)  # the pair without ground truth is skipped
+    assert uc["Copy"]["contact_error"] == pytest.approx((1.0 * 10 + 3.0 * 30) / 40)  # pooled over contact pairs
+    assert uc["Copy"]["penetration"] == pytest.approx((4.0 * 5 + 8.0 * 15) / 20)  # pooled over frames
+    assert uc["Source"]["jitter"] == pytest.approx((1.0 * 100 + 2.0 * 300) / 400)
+    assert uc["Source"]["mse"] is None and uc["Source"]["mse_lc"] is None
+    sm = out["splits"]["SC+SM"]
+    assert sm["Copy"]["contact_error"] == 0.0  # no source contact: 0, the metric's convention
+    for s in ("SC+UM", "UC+SM"):  # no pairs: nothing to report
+        assert all(v is None for row in out["splits"][s].values() for v in row.values())
+    avg = out["average"]
+    assert avg["Copy"]["mse"] == pytest.approx((2.0 + 1.0) / 2)  # unweighted over the splits that have a value
+    assert avg["Copy"]["penetration"] == pytest.approx((uc["Copy"]["penetration"] + 2.0) / 2)
+    assert avg["Source"]["mse"] is None
+
+
+def _parse_table(text):
+    """{block: {row: [values]}} from format_table's text ('-' -> None)."""
+    blocks, current = {}, None
+    for line in text.splitlines():
+        m = re.match(r"== (\S+)", line)
+        if m:
+            current = blocks.setdefault(m.group(1), {})
+            continue
+        if current is None or not line.strip() or line.startswith("Method"):
+            continue
+        tokens = line.split()
+        vals = tokens[-len(METRICS):]
+        current[" ".join(tokens[:-len(METRICS)])] = [None if v == "-" else float(v) for v in vals]
+    return blocks
+
+
+def _check_table_matches(result, text, digits=4):
+    blocks = _parse_table(text)
+    assert set(blocks) == set(SPLITS) | {"Average"}
+    for name, rows in blocks.items():
+        table = result["average"] if name == "Average" else result["splits"][name]
+        assert list(rows) == result["meta"]["rows"]
+        for row, vals in rows.items():
+            for m, v in zip(METRICS, vals):
+                ref = table[row][m]
+                assert (v is None) == (ref is None), (name, row, m)
+                if ref is not None:
+                    assert v == pytest.approx(round(ref, digits), abs=10 ** -digits), (name, row, m)
+
+
+def test_table_markdown_and_json_hold_the_same_numbers(tmp_path):
+    pairs = [record(s, Source={"contact_error": (0.0, 5), "penetration": (1.5, 4), "jitter": (0.25, 9)},
+                    Copy={"mse": (0.123456, 7), "mse_lc": (0.01, 7), "contact_error": (1.7, 5),
+                          "penetration": (5.26, 4), "jitter": (0.3, 9)}) for s in SPLITS[:3]]
+    result = {**aggregate(pairs, ["Source", "Copy"]), "pairs": pairs, "meta": {"rows": ["Source", "Copy"]}}
+    text = format_table(result)
+    _check_table_matches(result, text)
+    assert "== SC+SM" in text  # a split without pairs is still shown
+    md = to_markdown(result)
+    assert "| Copy | 0.1235 | 0.0100 | 1.7000 | 5.2600 | 0.3000 |" in md
+    assert md.count("| Source |") == (len(SPLITS) + 1) + len(METRICS)
+    paths = write_outputs(result, tmp_path / "out")
+    assert json.loads(paths["json"].read_text()) == result
+    assert paths["markdown"].read_text() == md
+    assert not list((tmp_path / "out").glob("*.tmp*"))
+
+
+# -- metrics of one pair ---------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_library(tiny_data_root):
+    from meshret.config import load_recipe, to_plain
+    from meshret.training import make_datamodule
+
+    dm = make_datamodule(to_plain(load_recipe("meshret", plus(TINY_DATA))))
+    dm.setup()
+    return dm.library
+
+
+def test_copy_on_the_same_body_is_exact_and_source_has_no_contact_error(tiny_library):
+    import torch
+
+    from meshret.evaluate import EVAL_FPS, MetricGeometry
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")  # a hand-body contact
+    body = tiny_library.characters[clip.character]
+    motion = Motion(clip.root, clip.rotations, clip.fps).resample(EVAL_FPS)
+    copy = Retargeter.copy().retarget(motion, body, body)
+    rows = pair_rows(motion, body, body, {"Copy": copy}, gt=motion, geometry=MetricGeometry("paper"),
+                     penetration_stride=20)
+    assert rows["Copy"]["mse"]["value"] == pytest.approx(0.0, abs=1e-8)
+    assert rows["Copy"]["mse_lc"]["value"] == pytest.approx(0.0, abs=1e-8)
+    assert rows["Source"]["mse"]["value"] is None
+    assert rows["Source"]["contact_error"]["n"] > 0  # the clip has hand-body contacts ...
+    assert rows["Source"]["contact_error"]["value"] == 0.0  # ... and the source keeps them all
+    assert rows["Copy"]["contact_error"]["value"] == pytest.approx(0.0, abs=1e-6)
+    assert rows["Copy"]["penetration"]["value"] == pytest.approx(rows["Source"]["penetration"]["value"])
+    assert rows["Copy"]["jitter"]["value"] == pytest.approx(rows["Source"]["jitter"]["value"], rel=1e-4)
+
+
+# -- the command line ----------------------------------------------------------------------------------------
+def test_cli_errors_name_the_problem(tiny_data_root, tmp_path, capsys):
+    from meshret.cli.main import main
+
+    assert main(["evaluate", "--ckpt", "none"]) == 2
+    assert "recipe=NAME" in capsys.readouterr().err
+    assert main(["evaluate", "--ckpt", str(tmp_path / "missing.ckpt")]) == 2
+    assert "missing.ckpt" in capsys.readouterr().err
+    assert main(["evaluate", "--ckpt", "none", "recipe=meshret", "data.val_per_splt=3"]) == 2
+    err = capsys.readouterr().err
+    assert "val_per_splt" in err and "val_per_split" in err
+
+
+@pytest.mark.slow
+def test_cli_evaluates_a_tiny_checkpoint_and_copy_refinement(tiny_data_root, tmp_path):
+    runs = tmp_path / "runs"
+    run_cli(["fit", "recipe=meshret", *plus(TINY_DATA + TINY_MODEL + TINY_TRAINER), f"run_dir={runs}",
+             "run_name=tiny"], tiny_data_root, tmp_path)
+    ckpt = runs / "tiny" / "checkpoints" / "last.ckpt"
+    out = tmp_path / "eval"
+    proc = run_cli(["evaluate", "--ckpt", str(ckpt), "--ckpt", "none", "--refine", "2", "--max-items", "1",
+                    "--penetration-stride", "30", "--out", str(out)], tiny_data_root, tmp_path)
+    result = json.loads((out / "evaluation.json").read_text())
+    assert result["meta"]["rows"] == ["Source", "Copy", "Copy+refine2", "MeshRet", "MeshRet+refine2"]
+    assert result["meta"]["checkpoints"] == {"MeshRet": str(ckpt)}
+    assert result["meta"]["recipe"] == "meshret"  # taken from the checkpoint
+    text = proc.stdout[proc.stdout.index("== "):proc.stdout.index("wrote ")]
+    _check_table_matches(result, text)
+    assert (out / "evaluation.md").read_text() == to_markdown(result)
+    assert all(result["meta"]["counts"][s]["pairs"] == 1 for s in SPLITS)
+    for s in SPLITS:
+        table = result["splits"][s]
+        assert table["Source"]["contact_error"] == 0.0
+        assert table["Source"]["mse"] is None
+        assert table["Copy"]["mse"] is not None  # procedural data: every pair has ground truth
+        assert all(table[r]["penetration"] is not None for r in result["meta"]["rows"])
