@@ -22,5 +22,17 @@ def load_motion(path, character=None, **kwargs):
     return _load(path, character=character, **kwargs)
 
 
-__all__ = ["Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS", "CANONICAL_PARENTS",
+def __getattr__(name):
+    if name == "Retargeter":
+        from .retarget import Retargeter
+
+        return Retargeter
+    if name == "write_motion":
+        from .retarget import write_motion
+
+        return write_motion
+    raise AttributeError(f"module 'meshret' has no attribute {name!r}")
+
+
+__all__ = ["Retargeter", "write_motion", "Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS", "CANONICAL_PARENTS",
            "load_character", "load_motion"]

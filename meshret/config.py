@@ -78,8 +78,10 @@ def _key_exists(cfg: DictConfig, dotted: str) -> tuple[bool, str, list[str]]:
     parts = dotted.split(".")
     for i, part in enumerate(parts):
         if isinstance(node, DictConfig):
-            if part not in node:
+            if part not in node.keys():  # `in node` is False for a mandatory `???` value
                 return False, ".".join(parts[: i + 1]), [str(k) for k in node.keys()]
+            if OmegaConf.is_missing(node, part):
+                return (True, dotted, []) if i == len(parts) - 1 else (False, ".".join(parts[: i + 1]), [])
             node = node[part]
         elif isinstance(node, ListConfig):
             if not part.isdigit() or int(part) >= len(node):

@@ -8,7 +8,9 @@ local rotations minimise
 - ``ef``: the end effectors' global rotations,
 - ``smooth``: the squared joint acceleration normalised by the target's height (no jitter),
 - ``penetration``: arm points out of the target's torso, head and legs — the sensor-frame proxy of
-  :mod:`meshret.losses.penetration` on the posed sensors and on a dense sample of posed vertices.
+  :mod:`meshret.losses.penetration` on the posed sensors and on a dense sample of posed vertices;
+- ``contact``: appendix B's contact error as a loss — hand/body sensor pairs closer than the arm
+  diameter in the source must not move apart (in units of each body's arm radius).
 
 The root trajectory is kept (the explicit hip-height rule).
 """
@@ -24,7 +26,8 @@ from .rotations import matrix_to_6d, rotation_6d_to_matrix
 from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
-DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 200.0, "penetration": 20.0, "vertex_penetration": 20.0}
+DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 20.0,
+                   "vertex_penetration": 20.0, "contact": 2.0}
 
 
 class _DenseBody:
@@ -57,6 +60,16 @@ class _DenseBody:
         return lbs_points(self.arm, A_R, A_t), lbs_points(self.body, A_R, A_t), n, g_pos
 
 
+def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt) -> torch.Tensor:
+    """mean relu(|d_B|/R_B - |d_A|/R_A)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points."""
+    d_a = torch.cdist(src_pts[:, hands], src_pts[:, body]) / radius_src
+    d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
+    ok = (d_a < 2.0) & valid[hands][:, None] & valid[body][None, :]
+    if not ok.any():
+        return d_b.sum() * 0.0
+    return (torch.relu(d_b - d_a) ** 2)[ok].mean()
+
+
 def _knots(T: int, spacing: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Linear interpolation from knots every ``spacing`` frames: (i0, i1, t) per frame, and the knot count."""
     n = max(2, -(-(T - 1) // spacing) + 1)
@@ -65,8 +78,8 @@ def _knots(T: int, spacing: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tens
     return i0, i0 + 1, (pos - i0)[:, None, None], n
 
 
-def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.02,
-                  weights: dict | None = None, progress: bool = False, knot_spacing: int = 3, frames_per_step: int = 96,
+def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.005,
+                  weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
                   seed: int = 0):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
@@ -92,6 +105,10 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     h = float(target.height)
     R_arm = tgt["arm_radius"]
     arm = (parts == ARM_PARTS[0]) | (parts == ARM_PARTS[1])
+    from .sensors.bones import BONE_INDEX
+
+    hands = torch.isin(coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
+    both_valid = src["sensor_valid"][0] & tgt["sensor_valid"][0]
     i0, i1, tt, n_knots = _knots(T, knot_spacing)
     delta = torch.zeros(n_knots, 22, 6, requires_grad=True)
     opt = torch.optim.Adam([delta], lr=lr)
@@ -125,6 +142,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         terms["penetration"] = penetration_penalty(posed[:, :, arm, 0], posed[:, :, ~arm, 0], posed[:, :, ~arm, 1],
                                                    R_arm, sv, pv)
         terms["vertex_penetration"] = penetration_penalty(arm_pts[None], body_pts[None], body_n[None], R_arm)
+        terms["contact"] = contact_term(posed_src[0, sl, :, 0], posed[0, :, :, 0], hands, ~arm, both_valid,
+                                        src["arm_radius"][0], R_arm[0])
         loss = sum(w[k] * v for k, v in terms.items())
         opt.zero_grad()
         loss.backward()

@@ -179,6 +179,9 @@ class MeshRetTask(L.LightningModule):
         ctx = self.loss_context(batch)
         total, parts = self.losses(ctx)
         B = batch["q_src"].shape[0]
+        if batch_idx == 0 and dataloader_idx == 0:
+            self._val_clip = {k: batch[k][0].detach().cpu() for k in ("src", "tgt", "q_src", "root_src")}
+            self._val_clip.update(q_pred=ctx["q_pred"][0].detach().cpu(), root_pred=ctx["root_pred"][0].detach().cpu())
         self._accumulate(f"{split}/loss", float(total) * B, B)
         for k, v in parts.items():
             if "/" not in k and k != "total":
@@ -214,6 +217,35 @@ class MeshRetTask(L.LightningModule):
         for metric, (total, count) in overall.items():
             if count:
                 self.log(f"val/{metric}", total / count, prog_bar=metric == "contact_error", sync_dist=True)
+        self.log_clip()
+
+    def log_clip(self) -> None:
+        """One rendered clip (source beside retargeted target) per validation, to wandb when it is the logger."""
+        clip = getattr(self, "_val_clip", None)
+        logger = self.logger if self._trainer is not None else None
+        if clip is None or logger is None or type(logger).__name__ != "WandbLogger":
+            return
+        dm = getattr(self.trainer, "datamodule", None)
+        library = getattr(dm, "library", None)
+        if library is None or self.bank is None:
+            return
+        import wandb
+
+        from .render.video import clip_frames
+
+        src = library.characters[self.bank.names[int(clip["src"])]]
+        tgt = library.characters[self.bank.names[int(clip["tgt"])]]
+        import tempfile
+        from pathlib import Path
+
+        import imageio.v3 as iio
+
+        frames = clip_frames(src, clip["q_src"], clip["root_src"], tgt, clip["q_pred"], clip["root_pred"], max_frames=8,
+                             height=160)
+        # wandb.Video needs moviepy for raw arrays; a GIF file written with imageio does not
+        gif = Path(tempfile.mkdtemp(prefix="meshret-clip-")) / f"val_{self.global_step}.gif"
+        iio.imwrite(gif, frames, duration=125, loop=0)
+        logger.experiment.log({"val/clip": wandb.Video(str(gif), format="gif"), "trainer/global_step": self.global_step})
 
     # -- checkpoints ----------------------------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict) -> None:

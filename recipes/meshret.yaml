@@ -12,7 +12,7 @@ data:
   val_per_split: 16
 layout: {type: paper}   # 18 bones x 4 l x 4 phi = 288 sensors
 field: {type: dmi, L: 20, proximal_ratio: 0.5, clean: false}
-model: {type: meshret, d_model: 256, layers: 8, heads: 4, ff: 256, pointnet_layers: 6}
+model: {type: meshret, d_model: 256, layers: 8, heads: 4, ff: 256, pointnet_layers: 6, chunk_points: 262144}  # chunk_points: memory only
 discriminator: {type: temporal_conv, channels: 256, layers: 3}
 losses:
   rec: {type: rec, weight: 1.0}

@@ -15,6 +15,8 @@ def add_arguments(p) -> None:
     p.add_argument("--json", help="write the diagnosis (summary and per-frame curve) to this JSON file")
     p.add_argument("--step", type=int, default=2, help="diagnose every N-th frame (default 2)")
     p.add_argument("--sensors", help="for a character: render its sensors (valid/invalid) to this PNG")
+    p.add_argument("--motion", help="with --sensors: also draw the DMI pairs of one observer at --frame of this clip")
+    p.add_argument("--frame", type=int, default=0, help="with --sensors --motion: the frame to draw")
 
 
 def _mapping_lines(jmap) -> list[str]:
@@ -83,7 +85,8 @@ def run(args) -> int:
         from ..sensors.render import render_sensors
 
         ch = io.load_character(args.path, mapping=args.mapping)
-        render_sensors(ch, extract_sensors(ch), args.sensors)
+        motion = io.load_motion(args.motion) if args.motion else None
+        render_sensors(ch, extract_sensors(ch), args.sensors, motion=motion, frame=args.frame)
         print(f"wrote {args.sensors}")
     if args.character:
         import json

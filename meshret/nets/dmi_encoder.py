@@ -55,7 +55,7 @@ class DMIEncoder(nn.Module):
         field_dim: P (9 for ``dmi``, 7 for ``distance_matrix``).
         groups: group names, in the order their latents are concatenated.
         scale_by_height: divide the geometric part by the source height (default: when P - 6 = 3).
-        widths: optional explicit PointNet widths (both stages).
+        widths: optional explicit PointNet widths (both stages; the last entry is always d_model).
         chunk_points: run the per-sensor stage in checkpointed chunks of about this many points.
         embedding: a :class:`SemanticEmbedding` to share (a new one if None).
 
@@ -77,6 +77,8 @@ class DMIEncoder(nn.Module):
         self.groups = list(groups)
         self.chunk_points = chunk_points
         self.embedding = embedding if embedding is not None else SemanticEmbedding()
+        if widths is not None:  # hidden widths are free; the last layer of each stage is d_model
+            widths = [*list(widths)[:-1], d_model]
         pair_dim = self.geo_dim + 2 * self.embedding.out_dim
         self.per_sensor = nn.ModuleDict({g: PointNet(pair_dim, d_model, layers, widths) for g in self.groups})
         self.per_frame = nn.ModuleDict({g: PointNet(d_model, d_model, layers, widths) for g in self.groups})

@@ -1,0 +1,71 @@
+"""``meshret inspect`` on one file of every format; FBX through the optional extra."""
+
+import os
+
+import pytest
+
+import meshret
+from meshret.cli.inspect import describe
+from meshret.io.fbx import fbx_available
+from tests.conftest import shared_path
+
+needs_fbx = pytest.mark.skipif(not fbx_available(), reason="FBX needs Blender's bpy: pip install 'meshret[fbx]' "
+                                                           "or set MESHRET_BPY_PYTHON")
+
+
+@pytest.mark.parametrize("parts", [("mixamo", "characters", "Mousey.npz"), ("gltf", "Soldier.glb"),
+                                   ("gltf", "SimpleSkinning.gltf"), ("bvh", "cmu", "dme_example.bvh"),
+                                   ("bvh", "bandai", "dataset-1_bow_normal_001.bvh")])
+def test_inspect_names_the_mapping(parts):
+    text = describe(shared_path(*parts))
+    assert "format:" in text
+    if parts[-1] == "SimpleSkinning.gltf":
+        assert "cannot map" in text and "LeftHand" in text  # 3 joints: the missing canonical ones are listed
+    else:
+        assert "LeftForeArm" in text and "<-" in text
+    if parts[-1].endswith(".glb"):
+        assert "Walk" in text and "animations: 4" in text
+    if parts[-1].endswith(".bvh"):
+        assert "frames at" in text
+
+
+def test_inspect_cli_and_diagnosis(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    clip = shared_path("mixamo", "motions", "Mousey", "Angry.bvh")
+    char = shared_path("mixamo", "characters", "Mousey.npz")
+    out = tmp_path / "diag.json"
+    proc = subprocess.run([sys.executable, "-m", "meshret", "inspect", str(clip), "--character", str(char),
+                           "--step", "60", "--json", str(out)], capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert proc.returncode == 0, proc.stderr
+    assert "PENETRATING" in proc.stdout
+    data = json.loads(out.read_text())
+    assert data["summary"]["penetrating"] and len(data["ratio"]) == len(data["frames"])
+
+
+@needs_fbx
+@pytest.mark.parametrize("name", ["Clapping_Crowd.fbx", "SPY_T_MASTER_RIGED_spys.fbx"])
+def test_fbx_characters_load(name):
+    ch = meshret.load_character(shared_path("fbx", name))
+    assert ch.num_vertices > 100 and ch.joint_map is not None
+
+
+@needs_fbx
+@pytest.mark.parametrize("name", ["Clapping_spys.fbx", "Clapping_Crowd.fbx", "Sitting_Clap_Crowd.fbx"])
+def test_fbx_motions_load(name):
+    m = meshret.load_motion(shared_path("fbx", name))
+    assert m.num_frames > 10 and m.rotations.shape[1] == 22
+
+
+def test_fbx_without_bpy_is_a_clear_error(monkeypatch, tmp_path):
+    from meshret.errors import OptionalDependencyError
+    import meshret.io.fbx as fbx
+
+    monkeypatch.setattr(fbx, "bpy_python", lambda: None)
+    f = tmp_path / "x.fbx"
+    f.write_bytes(b"Kaydara FBX Binary  \x00")
+    with pytest.raises(OptionalDependencyError, match="meshret\\[fbx\\]"):
+        meshret.load_character(f)

@@ -1,0 +1,73 @@
+"""Resume an interrupted run from its last checkpoint; log to wandb offline without a network."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.conftest import TINY_DATA, TINY_MODEL
+from tests.test_fit_cli import run_cli
+
+
+def _args(run_dir, extra=()):
+    return ["fit", "recipe=quickstart", *TINY_DATA, *TINY_MODEL, "data.epoch_length=64", "trainer.max_epochs=2",
+            "trainer.max_steps=-1", "trainer.limit_val_batches=1", "trainer.enable_progress_bar=false", "threads=1",
+            "checkpoint.every_n_train_steps=4", f"run_dir={run_dir}", "run_name=interrupted", *extra]
+
+
+@pytest.mark.slow
+def test_kill_mid_epoch_then_resume(tiny_data_root, tmp_path):
+    env = dict(os.environ, MESHRET_DATA=str(tiny_data_root), OMP_NUM_THREADS="1", WANDB_MODE="disabled")
+    run_dir = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "meshret", *_args(run_dir)], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    last = run_dir / "interrupted" / "checkpoints" / "last.ckpt"
+    deadline = time.time() + 300
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if last.exists():
+                step = torch.load(last, weights_only=True)["global_step"]
+                if step >= 4:
+                    break
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run finished before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    killed = torch.load(last, weights_only=True)
+    assert 0 < killed["global_step"] < 128  # 2 epochs x 32 batches x 2 optimizers
+    run_cli(["fit", *_args(run_dir)[1:], f"ckpt_path={last}"], tiny_data_root, tmp_path)
+    final = torch.load(last, weights_only=True)
+    assert final["global_step"] == 128 and final["epoch"] >= 1
+    assert final["global_step"] > killed["global_step"]
+
+
+@pytest.mark.slow
+def test_wandb_offline_run_folder(tiny_data_root, tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    proc = run_cli(["fit", "recipe=quickstart", *TINY_DATA, *TINY_MODEL, "trainer.max_epochs=1", "trainer.max_steps=-1",
+                    "trainer.limit_val_batches=1", "trainer.enable_progress_bar=false", "threads=1", "logger.type=wandb",
+                    "trainer.log_every_n_steps=1",
+                    f"run_dir={tmp_path / 'runs'}"], tiny_data_root, tmp_path)
+    runs = list((tmp_path / "runs").glob("*/wandb/offline-run-*"))
+    assert len(runs) == 1, proc.stdout[-2000:]
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    from tests.test_sweep import wandb_records
+
+    keys = set()
+    for f in runs[0].glob("*.wandb"):
+        for payload in wandb_records(f):
+            rec = pb.Record()
+            rec.ParseFromString(payload)
+            if rec.WhichOneof("record_type") == "history":
+                keys |= {item.key or "/".join(item.nested_key) for item in rec.history.item}
+    for key in ("train/loss", "train/dmi", "val/contact_error"):
+        assert key in keys, sorted(keys)
