@@ -27,6 +27,19 @@ def _window(clip, start: int, T: int):
     return clip.rotations[idx], clip.root[idx]
 
 
+def _item(lib, names, clip, start: int, T: int, src: int, tgt: int) -> dict:
+    """One item: the source window, and the same window of the motion on the target when it exists."""
+    q, root = _window(clip, start, T)
+    item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root}
+    gt = clip if tgt == src else lib.find(names[tgt], clip.motion)
+    if gt is not None and gt.num_frames == clip.num_frames:
+        item["q_gt"], item["root_gt"] = _window(gt, start, T)
+        item["has_gt"] = True
+    else:
+        item["q_gt"], item["root_gt"], item["has_gt"] = q, root, False
+    return item
+
+
 class TrainWindows(Dataset):
     """Random windows; ``length`` items per epoch (sampling with replacement)."""
 
@@ -44,18 +57,10 @@ class TrainWindows(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, i])
         clip = self.lib.clips[self.clips[rng.integers(len(self.clips))]]
         start = int(rng.integers(0, max(1, clip.num_frames - self.window + 1)))
-        q, root = _window(clip, start, self.window)
         src = self.names.index(clip.character)
         others = [t for t in self.targets if t != src]
         tgt = src if (rng.random() < self.p_same or not others) else int(others[rng.integers(len(others))])
-        item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root}
-        gt = clip if tgt == src else self.lib.find(self.names[tgt], clip.motion)
-        if gt is not None and gt.num_frames == clip.num_frames:
-            item["q_gt"], item["root_gt"] = _window(gt, start, self.window)
-            item["has_gt"] = True
-        else:
-            item["q_gt"], item["root_gt"], item["has_gt"] = q, root, False
-        return item
+        return _item(self.lib, self.names, clip, start, self.window, src, tgt)
 
 
 class EvalWindows(Dataset):
@@ -70,15 +75,8 @@ class EvalWindows(Dataset):
     def __getitem__(self, i):
         ci, start, tgt = self.items[i]
         clip = self.lib.clips[ci]
-        q, root = _window(clip, start, self.window)
-        src = self.names.index(clip.character)
-        gt = clip if tgt == src else self.lib.find(self.names[tgt], clip.motion)
-        item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root, "clip": ci, "start": start}
-        if gt is not None and gt.num_frames == clip.num_frames:
-            item["q_gt"], item["root_gt"] = _window(gt, start, self.window)
-            item["has_gt"] = True
-        else:
-            item["q_gt"], item["root_gt"], item["has_gt"] = q, root, False
+        item = _item(self.lib, self.names, clip, start, self.window, self.names.index(clip.character), tgt)
+        item.update(clip=ci, start=start)
         return item
 
 

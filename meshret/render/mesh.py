@@ -86,5 +86,6 @@ def render_panels(panels, path, *, cols=None, size=3.0, dpi=100, title=None):
     os.close(fd)
     fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
+    os.chmod(tmp, 0o644)  # mkstemp makes it private; an output is for everyone to open
     os.replace(tmp, path)
     return path
