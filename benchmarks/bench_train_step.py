@@ -5,7 +5,7 @@
 A step is what ``MeshRetTask.training_step`` does: sensor FK of the source, pair selection, D_A, the
 network, sensor FK of the prediction, D̂_B, the losses, the generator backward and step, and the
 discriminator step. Data comes from the tiny procedural dataset (built once into $MESHRET_DATA).
-Reports the median over ``--repeats`` steps after one warm-up step, side by side in one run.
+Reports the median over ``--repeats`` steps after ``--warmup`` untimed steps, side by side in one run.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import torch  # noqa: E402
 
 
-def step_seconds(recipe_name: str, repeats: int, batch: int) -> list[float]:
+def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1) -> list[float]:
     from meshret.config import load_recipe, to_plain
     from meshret.losses.adversarial import discriminator_loss
     from meshret.task import MeshRetTask
@@ -35,7 +35,7 @@ def step_seconds(recipe_name: str, repeats: int, batch: int) -> list[float]:
     opt_g, opt_d = task.configure_optimizers()
     it = iter(dm.train_dataloader())
     times = []
-    for i in range(repeats + 1):
+    for i in range(repeats + warmup):
         b = next(it)
         t0 = time.perf_counter()
         ctx = task.loss_context(b)
@@ -47,7 +47,7 @@ def step_seconds(recipe_name: str, repeats: int, batch: int) -> list[float]:
         opt_d.zero_grad()
         d.backward()
         opt_d.step()
-        if i:
+        if i >= warmup:
             times.append(time.perf_counter() - t0)
     return times
 
@@ -57,12 +57,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--warmup", type=int, default=1, help="untimed steps first (0 for the slow full recipe)")
     ap.add_argument("--recipes", nargs="+", default=["quickstart", "meshret"])
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     rows = []
     for name in args.recipes:
-        t = step_seconds(name, args.repeats, args.batch)
+        t = step_seconds(name, args.repeats, args.batch, args.warmup)
         rows.append((name, statistics.median(t), t))
         print(f"{name:<12} batch {args.batch} x 30 frames: median {statistics.median(t):8.2f} s/step  ({', '.join(f'{x:.2f}' for x in t)})",
               flush=True)
