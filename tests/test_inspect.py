@@ -69,3 +69,9 @@ def test_fbx_without_bpy_is_a_clear_error(monkeypatch, tmp_path):
     f.write_bytes(b"Kaydara FBX Binary  \x00")
     with pytest.raises(OptionalDependencyError, match="meshret\\[fbx\\]"):
         meshret.load_character(f)
+
+
+@needs_fbx
+def test_inspect_fbx_names_the_mapping():
+    text = describe(shared_path("fbx", "Clapping_Crowd.fbx"))
+    assert "format: FBX" in text and "LeftForeArm" in text and "<-" in text and "frames at" in text
