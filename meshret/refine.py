@@ -80,7 +80,7 @@ def _knots(T: int, spacing: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tens
 
 def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.005,
                   weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
-                  seed: int = 0):
+                  seed: int = 0, smooth_passes: int = 3):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
     The correction is a smooth curve: a residual on the 6D rotations at knots every ``knot_spacing``
@@ -151,6 +151,9 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         if progress:
             bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
     with torch.no_grad():
-        q_full = q_init + delta[i0] * (1 - tt) + delta[i1] * tt
+        d = delta.detach()
+        for _ in range(smooth_passes):  # low-pass the correction over the knots: windows meet without steps
+            d = torch.cat([d[:1], 0.25 * d[:-2] + 0.5 * d[1:-1] + 0.25 * d[2:], d[-1:]]) if len(d) > 2 else d
+        q_full = q_init + d[i0] * (1 - tt) + d[i1] * tt
         q_out = matrix_to_6d(rotation_6d_to_matrix(q_full))
     return q_out, root
