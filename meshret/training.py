@@ -9,6 +9,7 @@ from pathlib import Path
 
 import torch
 
+from .atomic import atomic_torch_save, atomic_write_text
 from .errors import ConfigError
 
 
@@ -22,9 +23,7 @@ class AtomicCheckpointIO:
             def save_checkpoint(self, checkpoint, path, storage_options=None):
                 path = Path(path)
                 path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_name(path.name + ".tmp")
-                torch.save(checkpoint, tmp)
-                os.replace(tmp, path)
+                atomic_torch_save(checkpoint, path)
 
         return _Atomic()
 
@@ -112,9 +111,7 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
         raise ConfigError(f"trainer: {exc}") from exc
     trainer.fit(task, datamodule=dm, ckpt_path=ckpt_path)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1}
-    tmp = run_dir / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=1, sort_keys=True))
-    os.replace(tmp, run_dir / "metrics.json")
+    atomic_write_text(run_dir / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
     if logger and hasattr(logger, "experiment") and recipe.get("logger", {}).get("type") == "wandb":
         import wandb
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 import meshret
-from meshret.errors import CheckpointError, FileFormatError, JointMappingError, MeshretError
+from meshret.errors import CheckpointError, FileFormatError, JointMappingError
 from meshret.retarget import Retargeter, write_motion
 from tests.conftest import shared_path
 
@@ -87,7 +87,6 @@ def test_retarget_cli_leaves_no_partial_output(tmp_path):
 @pytest.mark.slow
 def test_refine_lowers_penetration_and_contact_error(pair):
     """On the real pair, Copy penetrates and refinement lowers penetration and contact error against it."""
-    from meshret.evaluate import pair_rows  # noqa: F401  (evaluate's helpers compute the paper's metrics)
     from meshret.metrics.penetration import penetration
     from meshret.metrics.posing import pose_vertices
 

@@ -8,10 +8,6 @@ interrupted run with ``ckpt_path=<run>/checkpoints/last.ckpt`` (finished epochs 
 
 from __future__ import annotations
 
-import json
-import os
-import time
-from pathlib import Path
 
 META_KEYS = ("recipe", "ckpt_path", "run_name")
 

@@ -90,7 +90,6 @@ def run(args) -> int:
         print(f"wrote {args.sensors}")
     if args.character:
         import json
-        import os
 
         from .. import io
         from ..diagnosis import diagnose
@@ -104,9 +103,8 @@ def run(args) -> int:
               f"{100 * s['frames_over_1pct']:.0f} % of frames above 1 %, deepest {s['max_depth_cm']:.1f} cm; "
               + ("PENETRATING source (use a clean-target recipe or --refine)" if s["penetrating"] else "clean source"))
         if args.json:
-            tmp = args.json + ".tmp"
-            with open(tmp, "w") as f:
-                json.dump(diag.to_dict(), f)
-            os.replace(tmp, args.json)
+            from ..atomic import atomic_write_text
+
+            atomic_write_text(args.json, json.dumps(diag.to_dict()))
             print(f"wrote {args.json}")
     return 0

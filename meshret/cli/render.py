@@ -50,6 +50,7 @@ def run(args) -> int:
     from .. import io
     from ..render.comparison import parse_frames
     from ..render.video import VIDEO_FORMATS, check_output
+    from .common import load_clip_and_characters
 
     if not args.out and not args.sheet:
         raise MeshretError("nothing to write: give --out VIDEO (.gif/.mp4) and/or --sheet PNG")
@@ -59,14 +60,8 @@ def run(args) -> int:
     torch.set_num_threads(1)  # many small tensor ops: one thread is fastest, and leaves the other core free
 
     t0 = time.time()
-    motion = io.load_motion(args.motion, mapping=args.mapping, animation=args.animation)
-    if args.source:
-        source = io.load_character(args.source)
-    elif Path(args.motion).suffix.lower() in (".glb", ".gltf", ".fbx"):
-        source = io.load_character(args.motion)
-    else:
-        raise MeshretError(f"{args.motion}: a BVH file carries no mesh; give the performing character with --source")
-    target = io.load_character(args.target)
+    motion, source, target = load_clip_and_characters(args.motion, args.source, args.target, args.mapping,
+                                                      args.animation)
     if args.retargeted:
         retargeted = io.load_motion(args.retargeted)
         how = Path(args.retargeted).name

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..errors import FileFormatError, MeshretError
+from ..errors import FileFormatError
 
 
 def add_arguments(p) -> None:
@@ -21,8 +21,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from .. import io
     from ..retarget import Retargeter, write_motion
+    from .common import load_clip_and_characters
 
     outs = [Path(o) for o in args.out]
     for o in outs:  # fail before any work, and never leave a partial file
@@ -30,14 +30,8 @@ def run(args) -> int:
             raise FileFormatError(o, "unsupported output extension; use .bvh or .glb")
         if not o.parent.exists():
             raise FileFormatError(o, f"the output folder {o.parent} does not exist")
-    motion = io.load_motion(args.motion, mapping=args.mapping, animation=args.animation)
-    if args.source:
-        source = io.load_character(args.source)
-    elif Path(args.motion).suffix.lower() in (".glb", ".gltf", ".fbx"):
-        source = io.load_character(args.motion)
-    else:
-        raise MeshretError(f"{args.motion}: a BVH file carries no mesh; give the performing character with --source")
-    target = io.load_character(args.target)
+    motion, source, target = load_clip_and_characters(args.motion, args.source, args.target, args.mapping,
+                                                      args.animation)
     if args.ckpt.lower() == "none":
         retargeter = Retargeter.copy()
         refine = 200 if args.refine is None else args.refine

@@ -320,7 +320,6 @@ def body_layout(shape: BodyShape, seed=None) -> BodyLayout:
 
     # ---- primitives ----
     groups: dict[str, list] = {}
-    bz = 0.045 * bel * g * jf["belly_y"]
     girdle_x, girdle_r = 0.07 * sw, 0.031 * g ** 0.5
     # the upper arm starts just lateral to the shoulder joint but always overlaps the girdle by 0.01
     r_up = min(0.031 * lt, 0.034 * g ** 0.5)  # and does not rise above the shoulder line

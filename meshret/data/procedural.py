@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from ..atomic import atomic_torch_save, atomic_write_text
 from ..character import Character
 from .actions import ACTIONS, plan
 
@@ -64,12 +65,6 @@ def data_root() -> Path:
     return Path(os.environ.get("MESHRET_DATA", Path.home() / ".cache" / "meshret" / "data"))
 
 
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def _build_character(args):
     """Worker: one body and all its clips (runs in a subprocess)."""
     index, style, shape, cfg_dict, out_dir = args
@@ -93,8 +88,8 @@ def _build_character(args):
                           "root": clip.motion.root, "rotations": clip.motion.rotations,
                           "contact_frames": clip.contact_frames, "goal_error": clip.goal_error})
     out = Path(out_dir)
-    _atomic_save(ch.to_dict(), out / "characters" / f"{ch.name}.pt")
-    _atomic_save({"character": ch.name, "fps": cfg.fps, "clips": clips}, out / "clips" / f"{ch.name}.pt")
+    atomic_torch_save(ch.to_dict(), out / "characters" / f"{ch.name}.pt")
+    atomic_torch_save({"character": ch.name, "fps": cfg.fps, "clips": clips}, out / "clips" / f"{ch.name}.pt")
     return {"name": ch.name, "style": style, "height": ch.height, "vertices": ch.num_vertices,
             "clips": len(clips), "dropped": dropped}
 
@@ -137,9 +132,7 @@ def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = No
     results.sort(key=lambda r: r["name"])
     index = {"generator_version": GENERATOR_VERSION, "config": asdict(cfg), "characters": results,
              "build_seconds": round(time.time() - t0, 1)}
-    tmp = index_path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(index, indent=1))
-    os.replace(tmp, index_path)
+    atomic_write_text(index_path, json.dumps(index, indent=1))
     return out
 
 

@@ -29,7 +29,7 @@ def naive_field(field: PairField, posed: torch.Tensor, valid: torch.Tensor, coor
         obs = torch.nonzero(parts == PART_INDEX[name]).squeeze(1)
         K = obs.numel()
         p_i, f_i = posed[:, :, obs, 0], posed[:, :, obs, 1:]
-        idx_all, ok_all, geo_all, near_all = [], [], [], []
+        idx_all, geo_all, near_all = [], [], []
         for part in targets:
             cols = torch.nonzero(parts == PART_INDEX[part]).squeeze(1)
             N = cols.numel()

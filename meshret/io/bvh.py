@@ -21,9 +21,7 @@ Public functions: :func:`parse_bvh`, :func:`bvh_local_transforms`, :func:`read_b
 from __future__ import annotations
 
 import io
-import os
 import re
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..atomic import atomic_write_text
 from ..errors import FileFormatError, InvalidValueError
 from ..joint_map import JointMap, map_joints
 from ..motion import Motion
@@ -652,19 +651,7 @@ def write_bvh(path, rig: SourceRig, local_tf, fps: float) -> None:
         out.write("\n" * frames.shape[0])
     text = out.getvalue()
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", newline="\n") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write_text(path, text)
 
 
 def write_bvh_motion(path, motion: Motion, skeleton_offsets, rig: SourceRig, jmap: JointMap) -> None:

@@ -22,12 +22,11 @@ translation channel; any other joint whose local translation changes over the cl
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_write
 from ..errors import FileFormatError, InvalidValueError
 from ..skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS
 from .gltf import matrix_to_quat
@@ -242,17 +241,11 @@ def write_gltf_animation(path, character, motion, *, name: str | None = None) ->
     gltf.set_binary_blob(bytes(blob.data))
     data = b"".join(gltf.save_to_bytes())
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".glb.tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        _validate(tmp, J, len(verts), len(channels), path)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    def write(tmp):
+        tmp.write_bytes(data)
+        _validate(str(tmp), J, len(verts), len(channels), path)  # read back before it replaces anything
+
+    return atomic_write(path, write)
 
 
 def _orthonormal(R: np.ndarray) -> np.ndarray:

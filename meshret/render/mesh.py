@@ -77,15 +77,9 @@ def render_panels(panels, path, *, cols=None, size=3.0, dpi=100, title=None):
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    from pathlib import Path
-    import os
-    import tempfile
+    from ..atomic import atomic_write
 
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    os.chmod(tmp, 0o644)  # mkstemp makes it private; an output is for everyone to open
-    os.replace(tmp, path)
-    return path
+    try:
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+    finally:
+        plt.close(fig)

@@ -32,7 +32,8 @@ from .comparison import (DEFAULT_VIEW, LOST_SOURCE_COLOR, LOST_TARGET_COLOR, PEN
                          align_clips, contact_scores, draw_panel, figure_to_array, pick_frames, prepare_comparison,
                          select_frames, torch_threads)
 from .mesh import view_matrix  # noqa: E402
-from .video import atomic_write, check_output  # noqa: E402
+from ..atomic import atomic_write  # noqa: E402
+from .video import check_output  # noqa: E402
 
 DEFAULT_SHEET_PANEL = (240, 300)
 

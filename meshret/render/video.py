@@ -22,8 +22,6 @@ For training logs, :func:`clip_frames` renders a small clip to an array for ``wa
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -34,6 +32,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..atomic import atomic_write  # noqa: E402
 from ..errors import FileFormatError  # noqa: E402
 from .comparison import (DEFAULT_VIEW, LOST_SOURCE_COLOR, LOST_TARGET_COLOR, PENETRATION_COLOR,  # noqa: E402
                          Comparison, camera_limits, draw_panel, figure_to_array, prepare_comparison)
@@ -61,25 +60,6 @@ def ffmpeg_available() -> bool:
         return bool(imageio_ffmpeg.get_ffmpeg_exe())
     except Exception:
         return False
-
-
-def atomic_write(out: Path, write) -> Path:
-    """Call ``write(tmp_path)`` on a temp file beside ``out`` (same suffix), then move it onto ``out``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        mask = os.umask(0)  # mkstemp makes the file private (0600); give it the usual permissions
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return out
 
 
 def _shared_palette(frames: list[np.ndarray]):

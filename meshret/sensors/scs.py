@@ -66,7 +66,6 @@ Results are cached per character (``character.digest()``), layout key, associati
 from __future__ import annotations
 
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -74,6 +73,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..atomic import atomic_torch_save
 from ..skeleton import BODY_PARTS, JOINT_PART, PART_INDEX
 from .bones import association_joints, bone_endpoints, bone_parts, dominant_joints
 from .layouts import SensorLayout, as_layout
@@ -407,14 +407,7 @@ def _load_disk(path: Path) -> SensorSet | None:
 def _save_disk(path: Path, sensors: SensorSet) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                torch.save(sensors.to_dict(), f)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        atomic_torch_save(sensors.to_dict(), path)
     except OSError as exc:  # a read-only home must not stop training
         warnings.warn(f"could not write the sensor cache {path}: {exc}", stacklevel=3)
 

@@ -5,12 +5,10 @@ import torch
 
 from meshret.data.actions import ACTIONS, plan
 from meshret.data.bodies import make_character
-from meshret.data.solve import BodyModel, PALM_PHI
+from meshret.data.solve import BodyModel
 from meshret.data.synth import synthesize
-from meshret.kinematics import skin, skinning_transforms, forward_kinematics
 from meshret.metrics.penetration import penetration
 from meshret.metrics.posing import pose_vertices
-from meshret.skeleton import CANONICAL_PARENTS
 
 BODIES = ["average", "obese", "child"]
 CONTACT = [a for a, f in ACTIONS.items() if f.contact]

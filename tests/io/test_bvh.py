@@ -383,8 +383,6 @@ def test_writer_warns_when_channels_cannot_hold_the_motion(tmp_path):
 
 def test_npz_rig_round_trip_keeps_joint_positions(tmp_path):
     """A rig stored in an order other than depth-first (the npz/canonical order) is written correctly."""
-    import numpy as np
-    import torch
 
     import meshret
     from meshret.io.bvh import write_bvh_motion
