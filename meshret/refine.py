@@ -3,16 +3,25 @@
 Beyond the paper: starting from the network's output (or from Copy), N Adam steps on the target's
 local rotations minimise
 
-- ``dmi``: the DMI consistency with the source's field (the paper's cosine loss, on this pair),
+- ``dmi``: the DMI consistency with the source's field (the paper's cosine loss, on this pair), the
+  source field *cleaned* (:mod:`meshret.fields.clean`): pairs whose hand sinks into the source's
+  body ask for touching, not sinking;
 - ``rec``: the distance to the source's rotations (a regulariser, small weight),
 - ``ef``: the end effectors' global rotations,
 - ``smooth``: the squared joint acceleration normalised by the target's height (no jitter),
-- ``penetration``: arm points out of the target's torso, head and legs — the sensor-frame proxy of
-  :mod:`meshret.losses.penetration` on the posed sensors and on a dense sample of posed vertices;
+- ``inside``: the exact push-out term (:class:`_InsideArms`): arm vertices that the penetration
+  metric's winding number finds inside the target's torso, head or legs are pulled to the nearest
+  body surface; the proxies of :mod:`meshret.losses.penetration` (``penetration`` on the posed
+  sensors, ``vertex_penetration`` on a vertex sample) are available with a weight but off by
+  default: they only see points within two arm radii of the surface and miss deep penetrations;
 - ``contact``: appendix B's contact error as a loss — hand/body sensor pairs closer than the arm
-  diameter in the source must not move apart (in units of each body's arm radius).
+  diameter in the source must not move apart (in units of each body's arm radius), beyond a slack.
 
-The root trajectory is kept (the explicit hip-height rule).
+The correction is a cubic B-spline over time (knots every 5 frames), so it adds no jitter; each step
+works on one window of 96 frames, the windows tiling the clip evenly; the learning rate follows a
+cosine schedule down to a tenth. The root trajectory is kept (the explicit hip-height rule).
+
+Measured (``benchmarks/bench_noisy_sources.py``): see the README's noisy-sources section.
 """
 
 from __future__ import annotations
@@ -26,8 +35,8 @@ from .rotations import matrix_to_6d, rotation_6d_to_matrix
 from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
-DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 20.0,
-                   "vertex_penetration": 20.0, "contact": 2.0}
+DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
+                   "vertex_penetration": 0.0, "inside": 200.0, "contact": 2.0}
 
 
 class _DenseBody:
@@ -57,30 +66,142 @@ class _DenseBody:
         g_rot, g_pos = forward_kinematics(R, root, self.offsets, CANONICAL_PARENTS)
         A_R, A_t = skinning_transforms(g_rot, g_pos, self.rest)
         n = torch.nn.functional.normalize(lbs_vectors(self.body_n, A_R), dim=-1)
-        return lbs_points(self.arm, A_R, A_t), lbs_points(self.body, A_R, A_t), n, g_pos
+        return lbs_points(self.arm, A_R, A_t), lbs_points(self.body, A_R, A_t), n, g_pos, (A_R, A_t)
 
 
-def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt) -> torch.Tensor:
-    """mean relu(|d_B|/R_B - |d_A|/R_A)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points."""
+class _InsideArms:
+    """The exact inside test of a sample of the target's arm vertices, and a push-out term for the inside ones.
+
+    The proxy terms (:func:`~meshret.losses.penetration_penalty`) only see arm points within two
+    arm radii of a body point, which misses the deep penetrations of noisy sources (Mousey's Angry:
+    13.9 cm, 2.7 arm radii). Here the inside test is the penetration metric's own winding number
+    (:mod:`meshret.metrics.penetration`: the capped body, ``w > 0.5``), evaluated without gradient
+    on ``n_arm`` arm vertices; every inside vertex is pulled towards its nearest posed body vertex
+    (a k-d tree per frame, the target detached) moved ``margin`` cm out along that vertex's normal:
+    ``mean_inside(‖x − (c + m n)‖²) / R²`` over all sampled points. The gradient points out of the
+    body whatever the depth, and the term is exactly zero once no sampled vertex is inside.
+    """
+
+    def __init__(self, character, n_arm: int = 400, margin: float = 0.3):
+        import trimesh
+
+        from .metrics.penetration import split_body
+
+        self.split = split_body(character.faces, character.parts, character.vertices)
+        a = self.split.arm_index
+        self.arm_index = a[:: max(1, len(a) // n_arm)]
+        self.body_index = self.split.body_index
+        normals = torch.tensor(trimesh.Trimesh(character.vertices.numpy(), character.faces.numpy(),
+                                               process=False).vertex_normals.copy(), dtype=torch.float32)
+        w = character.weights
+        self.all = expand_points(character.vertices, w)
+        self.arm = self.all[self.arm_index]
+        self.body_n = expand_vectors(normals[self.body_index], w[self.body_index])
+        self.margin = float(margin)
+
+    def term(self, A_R: torch.Tensor, A_t: torch.Tensor, radius: float, stride: int = 1) -> torch.Tensor:
+        """(T, N, 3, 3), (T, N, 3) skinning transforms -> the push-out term (differentiable in them).
+
+        ``stride``: evaluate every ``stride``-th frame only (the refinement's correction is a linear
+        curve between knots, so neighbouring frames carry the same information).
+        """
+        from scipy.spatial import cKDTree
+
+        A_R, A_t = A_R[::stride], A_t[::stride]
+        arm = lbs_points(self.arm, A_R, A_t)  # (T, A, 3)
+        with torch.no_grad():
+            posed = lbs_points(self.all, A_R.detach(), A_t.detach())
+            T, A = arm.shape[:2]
+            frame = torch.arange(T).repeat_interleave(A)
+            wn = self.split.tree(self.split.extend(posed), arm.detach().reshape(-1, 3), frame)
+            inside = (wn > 0.5).reshape(T, A)
+            if not inside.any():
+                return arm.sum() * 0.0
+            body = posed[:, self.body_index]
+            normals = torch.nn.functional.normalize(lbs_vectors(self.body_n, A_R.detach()), dim=-1)
+            goal = torch.zeros(T, A, 3)
+            for t in inside.any(1).nonzero()[:, 0].tolist():
+                i = inside[t].nonzero()[:, 0]
+                _, j = cKDTree(body[t].numpy()).query(arm[t, i].detach().numpy())
+                j = torch.as_tensor(j)
+                goal[t, i] = body[t, j] + self.margin * normals[t, j]
+        d2 = ((arm - goal) ** 2).sum(-1) * inside
+        return d2.sum() / (T * A) / radius ** 2
+
+
+def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0) -> torch.Tensor:
+    """mean relu(|d_B|/R_B - |d_A|/R_A - slack)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points.
+
+    ``slack`` (arm radii) lets a pair drift apart that much for free: a source hand buried in its
+    own body is close to every body sensor around it, and holding all those distances would hold
+    the hand inside; the kept-contact measure allows ``0.5`` (:func:`~meshret.metrics.contact.kept_contact_share`).
+    """
     d_a = torch.cdist(src_pts[:, hands], src_pts[:, body]) / radius_src
     d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
     ok = (d_a < 2.0) & valid[hands][:, None] & valid[body][None, :]
     if not ok.any():
         return d_b.sum() * 0.0
-    return (torch.relu(d_b - d_a) ** 2)[ok].mean()
+    return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
 
 
-def _knots(T: int, spacing: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Linear interpolation from knots every ``spacing`` frames: (i0, i1, t) per frame, and the knot count."""
+def spline_basis(T: int, spacing: int) -> torch.Tensor:
+    """(T, n) uniform cubic B-spline weights of ``n`` knots spaced ``spacing`` frames over ``T`` frames.
+
+    The correction ``basis @ delta`` is twice continuously differentiable in time: unlike linear
+    interpolation between knots it adds no acceleration spikes at the knots (joint jitter). Knots
+    beyond the ends are clamped to the first / last one, so the end frames move freely.
+    """
     n = max(2, -(-(T - 1) // spacing) + 1)
-    pos = torch.arange(T, dtype=torch.float32) * (n - 1) / max(T - 1, 1)
-    i0 = pos.floor().long().clamp(max=n - 2)
-    return i0, i0 + 1, (pos - i0)[:, None, None], n
+    u = torch.arange(T, dtype=torch.float64) * (n - 1) / max(T - 1, 1)
+    k = u.floor().clamp(max=n - 2)
+    f = u - k
+    w = torch.stack([(1 - f) ** 3, 3 * f ** 3 - 6 * f ** 2 + 4, -3 * f ** 3 + 3 * f ** 2 + 3 * f + 1, f ** 3], 1) / 6
+    idx = (k.long()[:, None] + torch.arange(-1, 3)).clamp(0, n - 1)
+    basis = torch.zeros(T, n, dtype=torch.float64)
+    basis.scatter_add_(1, idx, w)
+    return basis.float()
 
 
-def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.005,
+def window_starts(T: int, F: int, steps: int, generator: torch.Generator) -> list[int]:
+    """First frames of ``steps`` windows of ``F`` frames covering a ``T``-frame clip evenly.
+
+    Each pass tiles the clip with windows ``F`` apart from a random offset (the end windows clamped
+    into the clip), in a random order: every frame is in at least one window per pass, and window
+    borders move from pass to pass.
+    """
+    if T <= F:
+        return [0] * steps
+    out: list[int] = []
+    while len(out) < steps:
+        offset = int(torch.randint(0, F, (1,), generator=generator))
+        starts = torch.arange(offset - F, T, F).clamp(0, T - F).unique()
+        out += [int(starts[i]) for i in torch.randperm(len(starts), generator=generator)]
+    return out[:steps]
+
+
+def slice_selection(selection, frames: slice):
+    """A :class:`~meshret.fields.base.PairSelection` restricted to ``frames`` (its (B, T, ...) tensors)."""
+    from dataclasses import replace
+
+    groups = type(selection.groups)((k, replace(g, targets=g.targets[:, frames], valid=g.valid[:, frames]))
+                                    for k, g in selection.groups.items())
+    return replace(selection, groups=groups)
+
+
+def slice_field(value, frames: slice):
+    """A :class:`~meshret.fields.base.FieldValue` restricted to ``frames``."""
+    from dataclasses import replace
+
+    groups = type(value.groups)((k, replace(g, values=g.values[:, frames], vectors=g.vectors[:, frames],
+                                            validity=g.validity[:, frames], targets=g.targets[:, frames]))
+                                for k, g in value.groups.items())
+    return type(value)(groups, value.columns)
+
+
+def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.02,
                   weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
-                  seed: int = 0, smooth_passes: int = 3):
+                  seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
+                  trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
     The correction is a smooth curve: a residual on the 6D rotations at knots every ``knot_spacing``
@@ -98,6 +219,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q_src),
                                  source_motion.root[None], src["offsets"], CANONICAL_PARENTS)
     dense = _DenseBody(target)
+    inside = _InsideArms(target) if w.get("inside", 0.0) > 0 else None
     ee = [JOINT_INDEX[n] for n in END_EFFECTORS]
     with torch.no_grad():
         glob_src = global_rotations(q_src, ee)
@@ -109,29 +231,30 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
 
     hands = torch.isin(coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
     both_valid = src["sensor_valid"][0] & tgt["sensor_valid"][0]
-    i0, i1, tt, n_knots = _knots(T, knot_spacing)
-    delta = torch.zeros(n_knots, 22, 6, requires_grad=True)
+    basis = spline_basis(T, knot_spacing)
+    delta = torch.zeros(basis.shape[1], 22, 6, requires_grad=True)
     opt = torch.optim.Adam([delta], lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps, 1), eta_min=0.1 * lr)
     gen = torch.Generator().manual_seed(seed)
     F = min(T, frames_per_step)
-    bar = tqdm(range(steps), desc="meshret refine", disable=not progress)
-    for _ in bar:
-        s = int(torch.randint(0, T - F + 1, (1,), generator=gen)) if T > F else 0
-        sl = slice(s, s + F)
-        q = q_init[sl] + delta[i0[sl]] * (1 - tt[sl]) + delta[i1[sl]] * tt[sl]
-        R = rotation_6d_to_matrix(q)[None]
-        with torch.no_grad():
-            sel = field.select(posed_src[:, sl], src["sensor_valid"], parts)
-            field_src = field.compute(posed_src[:, sl], sel, src["sensor_valid"], tgt["sensor_valid"], coords,
+    with torch.no_grad():  # the source's pairs and (cleaned) field, once for the whole clip
+        sel_all = field.select(posed_src, src["sensor_valid"], parts)
+        field_src_all = field.compute(posed_src, sel_all, src["sensor_valid"], tgt["sensor_valid"], coords,
                                       height=src["height"])
-            if hasattr(field, "clean_source"):
-                field_src = field.clean_source(field_src, posed_src[:, sl], src["arm_radius"])
+        if hasattr(field, "clean_source"):
+            field_src_all = field.clean_source(field_src_all, posed_src, src["arm_radius"])
+    bar = tqdm(window_starts(T, F, steps, gen), desc="meshret refine", disable=not progress)
+    for s in bar:
+        sl = slice(s, s + F)
+        q = q_init[sl] + torch.einsum("tn,njc->tjc", basis[sl], delta)
+        R = rotation_6d_to_matrix(q)[None]
+        sel, field_src = slice_selection(sel_all, sl), slice_field(field_src_all, sl)
         posed = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root[None, sl], tgt["offsets"], CANONICAL_PARENTS)
         field_pred = field.compute(posed, sel, tgt["sensor_valid"], src["sensor_valid"], coords, height=tgt["height"])
         terms = {"dmi": dmi({"field_src": field_src, "field_pred": field_pred})}
         terms["rec"] = ((q - q_src[0, sl]) ** 2).mean()
         terms["ef"] = (global_rotations(q, ee) - glob_src[0, sl]).pow(2).sum((-1, -2)).mean()
-        arm_pts, body_pts, body_n, joints = dense.pose(R[0], root[sl])
+        arm_pts, body_pts, body_n, joints, skin_tf = dense.pose(R[0], root[sl])
         if F >= 3:
             acc = joints[2:] - 2 * joints[1:-1] + joints[:-2]
             terms["smooth"] = (acc ** 2).sum(-1).mean() / h ** 2 * 900.0
@@ -139,21 +262,28 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
             terms["smooth"] = torch.zeros(())
         sv = tgt["sensor_valid"][:, ~arm][:, None].expand(1, F, -1)
         pv = tgt["sensor_valid"][:, arm][:, None].expand(1, F, -1)
-        terms["penetration"] = penetration_penalty(posed[:, :, arm, 0], posed[:, :, ~arm, 0], posed[:, :, ~arm, 1],
-                                                   R_arm, sv, pv)
-        terms["vertex_penetration"] = penetration_penalty(arm_pts[None], body_pts[None], body_n[None], R_arm)
+        if w["penetration"] > 0:
+            terms["penetration"] = penetration_penalty(posed[:, :, arm, 0], posed[:, :, ~arm, 0],
+                                                       posed[:, :, ~arm, 1], R_arm, sv, pv)
+        if w["vertex_penetration"] > 0:
+            terms["vertex_penetration"] = penetration_penalty(arm_pts[None], body_pts[None], body_n[None], R_arm)
+        if inside is not None:
+            terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride)
         terms["contact"] = contact_term(posed_src[0, sl, :, 0], posed[0, :, :, 0], hands, ~arm, both_valid,
-                                        src["arm_radius"][0], R_arm[0])
+                                        src["arm_radius"][0], R_arm[0], contact_slack)
         loss = sum(w[k] * v for k, v in terms.items())
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sched.step()
+        if trace is not None:
+            trace.append({k: float(v.detach()) for k, v in terms.items()})
         if progress:
             bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
     with torch.no_grad():
         d = delta.detach()
         for _ in range(smooth_passes):  # low-pass the correction over the knots: windows meet without steps
             d = torch.cat([d[:1], 0.25 * d[:-2] + 0.5 * d[1:-1] + 0.25 * d[2:], d[-1:]]) if len(d) > 2 else d
-        q_full = q_init + d[i0] * (1 - tt) + d[i1] * tt
+        q_full = q_init + torch.einsum("tn,njc->tjc", basis, d)
         q_out = matrix_to_6d(rotation_6d_to_matrix(q_full))
     return q_out, root

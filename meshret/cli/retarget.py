@@ -8,14 +8,20 @@ from pathlib import Path
 from ..errors import FileFormatError
 
 
+#: Adam steps of ``--refine`` without a number (each on a window of 96 frames, see meshret.refine).
+DEFAULT_REFINE_STEPS = 400
+
+
 def add_arguments(p) -> None:
     p.add_argument("--ckpt", required=True, help="a checkpoint from meshret fit, or 'none' for optimisation only")
     p.add_argument("--motion", required=True, help="the source clip (.bvh, .glb/.gltf, .fbx)")
     p.add_argument("--source", help="the source character (default: the motion file's own mesh, when it has one)")
     p.add_argument("--target", required=True, help="the target character (.npz, .glb/.gltf, .fbx)")
     p.add_argument("--out", required=True, nargs="+", help="output file(s): .bvh and/or .glb (by extension)")
-    p.add_argument("--refine", type=int, default=None,
-                   help="test-time optimisation steps (default 0 with a checkpoint, 200 with --ckpt none)")
+    p.add_argument("--refine", type=int, nargs="?", const=DEFAULT_REFINE_STEPS, default=None, metavar="N",
+                   help=f"test-time optimisation steps (--refine alone: {DEFAULT_REFINE_STEPS}; default 0 with a "
+                        f"checkpoint, {DEFAULT_REFINE_STEPS} with --ckpt none); it cleans the source's "
+                        "interpenetration and pushes the arms out of the target's body (meshret.refine)")
     p.add_argument("--mapping", help="joint mapping file for the motion's rig")
     p.add_argument("--animation", help="animation name or index (glTF/FBX motions)")
 
@@ -34,7 +40,7 @@ def run(args) -> int:
                                                       args.animation)
     if args.ckpt.lower() == "none":
         retargeter = Retargeter.copy()
-        refine = 200 if args.refine is None else args.refine
+        refine = DEFAULT_REFINE_STEPS if args.refine is None else args.refine
     else:
         retargeter = Retargeter.from_checkpoint(args.ckpt)
         refine = args.refine or 0

@@ -1,0 +1,63 @@
+"""The pieces of test-time refinement: the spline correction, the window tiling, the sliced source field."""
+
+from __future__ import annotations
+
+import torch
+
+import meshret
+from meshret.refine import slice_field, slice_selection, spline_basis, window_starts
+from tests.conftest import shared_path
+
+
+def test_spline_basis_is_a_smooth_partition_of_unity():
+    B = spline_basis(61, 5)
+    assert B.shape == (61, 13)
+    assert torch.allclose(B.sum(1), torch.ones(61), atol=1e-6)
+    assert (B >= 0).all()
+    # a random correction: its second difference is small and even (no spikes at the knots), unlike
+    # linear interpolation of the same knot values
+    torch.manual_seed(0)
+    knots = torch.randn(13)
+    curve = B @ knots
+    acc = (curve[2:] - 2 * curve[1:-1] + curve[:-2]).abs()
+    u = torch.arange(61) * 12 / 60
+    lin = torch.lerp(knots[u.floor().long().clamp(max=11)], knots[u.floor().long().clamp(max=11) + 1],
+                     u - u.floor().clamp(max=11))
+    acc_lin = (lin[2:] - 2 * lin[1:-1] + lin[:-2]).abs()
+    assert acc.max() < 0.5 * acc_lin.max()
+
+
+def test_windows_cover_the_clip_evenly():
+    gen = torch.Generator().manual_seed(0)
+    T, F = 576, 96
+    starts = window_starts(T, F, 120, gen)
+    assert len(starts) == 120 and min(starts) >= 0 and max(starts) <= T - F
+    visits = torch.zeros(T)
+    for s in starts:
+        visits[s:s + F] += 1
+    assert visits.min() > 0.75 * visits.mean() and visits.max() < 2.0 * visits.mean()  # the ends: up to twice
+    assert window_starts(50, 96, 3, gen) == [0, 0, 0]
+
+
+def test_sliced_source_field_equals_the_windows_own():
+    from meshret.registry import FIELDS
+    from meshret.sensors import extract_sensors, pose_sensors
+    from meshret.skeleton import CANONICAL_PARENTS
+
+    ch = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(0, 12)
+    S = extract_sensors(ch)
+    posed = pose_sensors(S.as_tensor()[None], S.weights[None], m.matrices()[None], m.root[None],
+                         ch.skeleton.offsets[None], CANONICAL_PARENTS)
+    f = FIELDS.get("dmi")(L=8)
+    valid, h = S.valid[None], torch.tensor([ch.height])
+    sel = f.select(posed, valid, S.part)
+    whole = f.compute(posed, sel, valid, valid, S.coords, height=h)
+    sl = slice(4, 9)
+    own_sel = f.select(posed[:, sl], valid, S.part)
+    own = f.compute(posed[:, sl], own_sel, valid, valid, S.coords, height=h)
+    cut_sel, cut = slice_selection(sel, sl), slice_field(whole, sl)
+    for name in own:
+        assert torch.equal(cut_sel.groups[name].targets, own_sel.groups[name].targets)
+        assert torch.allclose(cut[name].values, own[name].values, atol=1e-5)
+        assert torch.equal(cut[name].validity, own[name].validity)
