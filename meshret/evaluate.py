@@ -345,6 +345,7 @@ def evaluate(recipe: dict, models: dict | None = None, refine: dict[str, int] | 
                      "with_ground_truth": sum(p["has_gt"] for p in mine),
                      "frames": sum(p["frames"] for p in mine),
                      "contact_pairs": sum(p["rows"]["Source"]["contact_error"]["n"] for p in mine)}
+    sources = source_diagnoses(source_cache, lib.clips)
     meta = {
         "recipe": recipe.get("name"),
         "dataset": lib.name,
@@ -363,7 +364,27 @@ def evaluate(recipe: dict, models: dict | None = None, refine: dict[str, int] | 
                   f"{'' if penetration_stride == 1 else _ordinal(penetration_stride) + ' '}frame; pooled within a "
                   "split, unweighted mean over splits for the average; MSE needs a ground-truth clip on the target"),
     }
-    return {"splits": tables["splits"], "average": tables["average"], "pairs": pairs, "meta": meta}
+    meta["penetrating_sources"] = sum(d["penetrating"] for d in sources)
+    return {"splits": tables["splits"], "average": tables["average"], "pairs": pairs, "sources": sources, "meta": meta}
+
+
+def source_diagnoses(source_cache: dict, clips) -> list[dict]:
+    """The source diagnosis (:mod:`meshret.diagnosis`) of every evaluated source clip, from its Source row.
+
+    Per clip: the mean and largest per-frame share of arm vertices inside the performer's own body
+    (the same winding-number test, on the evaluated frames) and whether the clip is flagged as
+    penetrating (mean above :data:`meshret.diagnosis.FLAG_RATIO`); ``meshret inspect CLIP --character
+    C`` gives the per-frame curve, depths and sensors.
+    """
+    from .diagnosis import FLAG_RATIO
+
+    out = []
+    for ci, posed in sorted(source_cache.items()):
+        r = posed.penetration.double()
+        mean, peak = (float(r.mean()), float(r.max())) if len(r) else (0.0, 0.0)
+        out.append({"character": clips[ci].character, "motion": clips[ci].motion, "frames_evaluated": int(len(r)),
+                    "mean_ratio": round(mean, 5), "max_ratio": round(peak, 5), "penetrating": mean > FLAG_RATIO})
+    return out
 
 
 _COPY = None
@@ -412,6 +433,12 @@ def _blocks(result: dict) -> list[tuple[str, str, dict]]:
     return out
 
 
+def _flag_ratio() -> float:
+    from .diagnosis import FLAG_RATIO
+
+    return FLAG_RATIO
+
+
 def format_table(result: dict, digits: int = 4) -> str:
     """The result as text: one rows x columns table per split, then the average over splits."""
     rows = _rows_of(result)
@@ -428,6 +455,13 @@ def format_table(result: dict, digits: int = 4) -> str:
     lines.append(head)
     if meta.get("notes"):
         lines.append(f"({meta['notes']})")
+    sources = result.get("sources")
+    if sources:
+        bad = [d for d in sources if d["penetrating"]]
+        lines.append(f"source diagnosis: {len(bad)} of {len(sources)} source clips are PENETRATING (mean share of "
+                     f"arm vertices inside the performer's body above {100 * _flag_ratio():g} %)"
+                     + (": " + ", ".join(f"{d['character']}/{d['motion']} {100 * d['mean_ratio']:.1f} %"
+                                         for d in bad[:5]) + (" ..." if len(bad) > 5 else "") if bad else ""))
     for name, info, table in _blocks(result):
         lines.append("")
         lines.append(f"== {name}" + (f" ({info})" if info else "") + " ==")

@@ -14,6 +14,8 @@ local rotations minimise
   body surface; the proxies of :mod:`meshret.losses.penetration` (``penetration`` on the posed
   sensors, ``vertex_penetration`` on a vertex sample) are available with a weight but off by
   default: they only see points within two arm radii of the surface and miss deep penetrations;
+- ``curve``: the squared second difference of the correction over its knots (its angular
+  acceleration): large corrections change slowly and add no rotation jitter;
 - ``contact``: appendix B's contact error as a loss — hand/body sensor pairs closer than the arm
   diameter in the source must not move apart (in units of each body's arm radius), beyond a slack.
 
@@ -36,7 +38,8 @@ from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
 DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
-                   "vertex_penetration": 0.0, "inside": 200.0, "contact": 2.0}
+                   "vertex_penetration": 0.0, "inside": 500.0, "contact": 5.0,
+                   "curve": 3000.0}
 
 
 class _DenseBody:
@@ -78,11 +81,13 @@ class _InsideArms:
     (:mod:`meshret.metrics.penetration`: the capped body, ``w > 0.5``), evaluated without gradient
     on ``n_arm`` arm vertices; every inside vertex is pulled towards its nearest posed body vertex
     (a k-d tree per frame, the target detached) moved ``margin`` cm out along that vertex's normal:
-    ``mean_inside(‖x − (c + m n)‖²) / R²`` over all sampled points. The gradient points out of the
-    body whatever the depth, and the term is exactly zero once no sampled vertex is inside.
+    the pseudo-Huber distance ``sqrt(‖x − (c + m n)‖² / R² + ε²) − ε`` summed over the inside vertices
+    over the number of sampled points. Its gradient points out of the body whatever the depth, with
+    the same strength for a vertex 1 mm inside as for one 5 cm inside (the metric counts vertices),
+    and the term is exactly zero once no sampled vertex is inside.
     """
 
-    def __init__(self, character, n_arm: int = 400, margin: float = 0.3):
+    def __init__(self, character, n_arm: int = 400, margin: float = 0.5):
         import trimesh
 
         from .metrics.penetration import split_body
@@ -125,8 +130,11 @@ class _InsideArms:
                 _, j = cKDTree(body[t].numpy()).query(arm[t, i].detach().numpy())
                 j = torch.as_tensor(j)
                 goal[t, i] = body[t, j] + self.margin * normals[t, j]
-        d2 = ((arm - goal) ** 2).sum(-1) * inside
-        return d2.sum() / (T * A) / radius ** 2
+        # pseudo-Huber in arm radii: a shallow vertex is pushed as firmly as a deep one (the metric
+        # counts vertices, not depth), smooth at the goal
+        eps = 0.05
+        d = (((arm - goal) ** 2).sum(-1) / radius ** 2 + eps ** 2).sqrt() - eps
+        return (d * inside).sum() / (T * A)
 
 
 def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0) -> torch.Tensor:
@@ -198,15 +206,29 @@ def slice_field(value, frames: slice):
     return type(value)(groups, value.columns)
 
 
+def _lowpass(knots: torch.Tensor, passes: int) -> torch.Tensor:
+    """(n, ...) knot values filtered ``passes`` times with [1/4, 1/2, 1/4] (the ends kept)."""
+    d = knots
+    for _ in range(passes if len(d) > 2 else 0):
+        d = torch.cat([d[:1], 0.25 * d[:-2] + 0.5 * d[1:-1] + 0.25 * d[2:], d[-1:]])
+    return d
+
+
 def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.02,
                   weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
                   seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
-                  trace: list | None = None):
+                  smooth_init: bool = True, trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
-    The correction is a smooth curve: a residual on the 6D rotations at knots every ``knot_spacing``
-    frames, interpolated linearly, so refinement cannot add frame-to-frame jitter. Each step evaluates
-    the losses on a random window of ``frames_per_step`` frames (all frames when the clip is shorter).
+    The result is the source's rotations plus a smooth curve: a residual on the 6D rotations at knots
+    every ``knot_spacing`` frames, a cubic B-spline in between, so refinement cannot add
+    frame-to-frame jitter. With ``smooth_init`` the curve starts as the least-squares spline fit of
+    the initial motion's departure from the source, low-passed over the knots (the network's output,
+    window by window, carries
+    high-frequency noise the source does not have: 1.17× the source's rotation jitter for the
+    quickstart model on Angry → AJ); without it the initial motion is kept whole and the curve starts
+    at 0. From Copy both are the same. Each step evaluates the losses on one window of
+    ``frames_per_step`` frames (:func:`window_starts`; all frames when the clip is shorter).
     """
     from tqdm.auto import tqdm
 
@@ -232,7 +254,12 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     hands = torch.isin(coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
     both_valid = src["sensor_valid"][0] & tgt["sensor_valid"][0]
     basis = spline_basis(T, knot_spacing)
-    delta = torch.zeros(basis.shape[1], 22, 6, requires_grad=True)
+    delta0 = torch.zeros(basis.shape[1], 22, 6)
+    if smooth_init:
+        residual = (q_init - q_src[0]).reshape(T, -1)
+        delta0 = _lowpass(torch.linalg.lstsq(basis, residual).solution.reshape(-1, 22, 6), 3)
+        q_init = q_src[0]
+    delta = delta0.clone().requires_grad_(True)
     opt = torch.optim.Adam([delta], lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps, 1), eta_min=0.1 * lr)
     gen = torch.Generator().manual_seed(seed)
@@ -271,6 +298,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
             terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride)
         terms["contact"] = contact_term(posed_src[0, sl, :, 0], posed[0, :, :, 0], hands, ~arm, both_valid,
                                         src["arm_radius"][0], R_arm[0], contact_slack)
+        if w["curve"] > 0 and delta.shape[0] > 2:  # the correction's own acceleration, over all knots
+            terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
         loss = sum(w[k] * v for k, v in terms.items())
         opt.zero_grad()
         loss.backward()
@@ -281,9 +310,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         if progress:
             bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
     with torch.no_grad():
-        d = delta.detach()
-        for _ in range(smooth_passes):  # low-pass the correction over the knots: windows meet without steps
-            d = torch.cat([d[:1], 0.25 * d[:-2] + 0.5 * d[1:-1] + 0.25 * d[2:], d[-1:]]) if len(d) > 2 else d
+        d = _lowpass(delta.detach(), smooth_passes)  # windows meet without steps
         q_full = q_init + torch.einsum("tn,njc->tjc", basis, d)
         q_out = matrix_to_6d(rotation_6d_to_matrix(q_full))
     return q_out, root

@@ -165,6 +165,10 @@ def test_cli_evaluates_a_tiny_checkpoint_and_copy_refinement(tiny_data_root, tmp
     assert result["meta"]["recipe"] == "meshret"  # taken from the checkpoint
     text = proc.stdout[proc.stdout.index("== "):proc.stdout.index("wrote ")]
     _check_table_matches(result, text)
+    # the source diagnosis of every evaluated source clip (generated clips: clean)
+    assert "source diagnosis:" in proc.stdout
+    assert result["sources"] and all(0.0 <= d["mean_ratio"] <= d["max_ratio"] <= 1.0 for d in result["sources"])
+    assert result["meta"]["penetrating_sources"] == sum(d["penetrating"] for d in result["sources"])
     assert (out / "evaluation.md").read_text() == to_markdown(result)
     assert all(result["meta"]["counts"][s]["pairs"] == 1 for s in SPLITS)
     for s in SPLITS:
