@@ -38,7 +38,7 @@ from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
 DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
-                   "vertex_penetration": 0.0, "inside": 500.0, "contact": 5.0,
+                   "vertex_penetration": 0.0, "inside": 500.0, "contact": 7.0,
                    "curve": 3000.0}
 
 
@@ -137,16 +137,26 @@ class _InsideArms:
         return (d * inside).sum() / (T * A)
 
 
-def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0) -> torch.Tensor:
+def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0,
+                 src_normals=None) -> torch.Tensor:
     """mean relu(|d_B|/R_B - |d_A|/R_A - slack)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points.
 
-    ``slack`` (arm radii) lets a pair drift apart that much for free: a source hand buried in its
-    own body is close to every body sensor around it, and holding all those distances would hold
-    the hand inside; the kept-contact measure allows ``0.5`` (:func:`~meshret.metrics.contact.kept_contact_share`).
+    ``src_normals`` (T, S, 3): the source's sensor normals. Where given, a source hand sensor behind a
+    body sensor's surface (``n · (p_hand − p_body) < 0``) counts at its *clean* distance: the
+    normal component dropped, as the clean DMI field does (:mod:`meshret.fields.clean`). A hand
+    buried in its own body is close to every body sensor around it; holding all those raw
+    distances would hold the target's hand inside, while the clean ones are what a hand on the
+    surface there has. ``slack`` (arm radii) lets a pair drift apart that much for free (the
+    kept-contact measure allows 0.5, :func:`~meshret.metrics.contact.kept_contact_share`).
     """
-    d_a = torch.cdist(src_pts[:, hands], src_pts[:, body]) / radius_src
+    rel = src_pts[:, hands, None, :] - src_pts[:, None, body, :]  # (T, H, B, 3)
+    contact = rel.norm(dim=-1) / radius_src < 2.0
+    if src_normals is not None:
+        n = src_normals[:, None, body, :]
+        rel = rel - torch.clamp((rel * n).sum(-1, keepdim=True), max=0.0) * n
+    d_a = rel.norm(dim=-1) / radius_src
     d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
-    ok = (d_a < 2.0) & valid[hands][:, None] & valid[body][None, :]
+    ok = contact & valid[hands][:, None] & valid[body][None, :]
     if not ok.any():
         return d_b.sum() * 0.0
     return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
@@ -297,7 +307,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         if inside is not None:
             terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride)
         terms["contact"] = contact_term(posed_src[0, sl, :, 0], posed[0, :, :, 0], hands, ~arm, both_valid,
-                                        src["arm_radius"][0], R_arm[0], contact_slack)
+                                        src["arm_radius"][0], R_arm[0], contact_slack,
+                                        posed_src[0, sl, :, 1])
         if w["curve"] > 0 and delta.shape[0] > 2:  # the correction's own acceleration, over all knots
             terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
         loss = sum(w[k] * v for k, v in terms.items())
