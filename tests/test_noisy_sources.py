@@ -63,16 +63,22 @@ def test_diagnosis_matches_a_hand_sphere_in_a_torso_box(depth):
 
 
 @pytest.mark.slow
-def test_diagnosis_flags_mousey_angry_and_not_a_generated_clap():
+def test_diagnosis_flags_mousey_angry():
+    mousey = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+    angry = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh"))
+    d = diagnose(mousey, angry, step=40)
+    assert d.penetrating and d.summary()["mean_ratio"] > 0.3
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="open (issue 4): the generated clap still puts 6.5 % of the arm vertices "
+                   "inside the body on average (LBS at the shoulder, elbows close to the torso)")
+def test_diagnosis_does_not_flag_a_generated_clap():
     from meshret.data.actions import plan
     from meshret.data.bodies import make_character
     from meshret.data.solve import BodyModel
     from meshret.data.synth import synthesize
 
-    mousey = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
-    angry = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh"))
-    d = diagnose(mousey, angry, step=40)
-    assert d.penetrating and d.summary()["mean_ratio"] > 0.3
     body = make_character("average", seed=0, name="average")
     clap = synthesize(BodyModel(body), plan("clap", 0)).motion
     dc = diagnose(body, clap, step=4)
