@@ -61,3 +61,14 @@ def test_sliced_source_field_equals_the_windows_own():
         assert torch.equal(cut_sel.groups[name].targets, own_sel.groups[name].targets)
         assert torch.allclose(cut[name].values, own[name].values, atol=1e-5)
         assert torch.equal(cut[name].validity, own[name].validity)
+
+
+def test_retarget_refine_flag_alone_means_the_default_steps():
+    from meshret.cli.main import build_parser
+    from meshret.cli.retarget import DEFAULT_REFINE_STEPS
+
+    base = ["retarget", "--ckpt", "none", "--motion", "a.bvh", "--target", "b.npz", "--out", "c.bvh"]
+    parser = build_parser()
+    assert parser.parse_args(base + ["--refine"]).refine == DEFAULT_REFINE_STEPS == 400
+    assert parser.parse_args(base + ["--refine", "3"]).refine == 3
+    assert parser.parse_args(base).refine is None
