@@ -5,7 +5,9 @@ rotation vectors in degrees, in the world-aligned rest frame: +X the character's
 forward) and, for contact actions, *hand goals*: where a palm must be, expressed on the performing
 character's own body through a semantic surface coordinate (bone, l, φ) — the same coordinates the
 sensors use — so the same action means the same contact on every body. The solver
-(:mod:`meshret.data.solve`) turns goals into arm rotations on each character's mesh.
+(:mod:`meshret.data.solve`) turns goals into arm rotations on each character's mesh, keeping the
+arms out of the body (elbow swivel, clavicle, palm pitch); arms without a goal hang as the base
+pose says, raised on a body where they would sink into the torso.
 
 Variation parameters (timing, amplitude, style) are drawn from a generator seeded by the action and
 the variation index only, never by the character: the same (action, variation) on two bodies is a
@@ -91,6 +93,12 @@ def merge(*poses: dict) -> dict:
     for p in poses:
         out.update(p)
     return out
+
+
+def clavicle(side: str, forward: float = 0.0, up: float = 0.0) -> dict:
+    """One clavicle turned ``forward`` (protraction) and ``up`` (elevation), degrees."""
+    s = 1.0 if side == "left" else -1.0
+    return {f"{side.title()}Shoulder": (0.0, -s * forward, s * up)}
 
 
 def spine_bend(forward: float = 0.0, side: float = 0.0, twist: float = 0.0) -> dict:
@@ -196,8 +204,8 @@ def hands_on_hips(rng, duration):
 @action("hand_on_chest", contact=True)
 def hand_on_chest(rng, duration):
     side = _side(rng)
-    phi = rng.uniform(-0.35, 0.35)
-    l = rng.uniform(0.1, 0.6)
+    phi = rng.uniform(-0.1, 0.35)  # + towards the other side: the elbow then clears the flank
+    l = rng.uniform(0.1, 0.45)
     bone = "Spine2" if rng.random() < 0.7 else "Spine1"
     phi_side = (-phi if side == "right" else phi) % (2 * math.pi)
 
@@ -209,16 +217,23 @@ def hand_on_chest(rng, duration):
 
 @action("arms_crossed", contact=True)
 def arms_crossed(rng, duration):
-    l = rng.uniform(0.35, 0.7)
+    """One hand on the other arm's upper arm; that arm's hand tucked against the chest under it."""
+    over = _side(rng)  # the hand on the other arm
+    under = "right" if over == "left" else "left"
+    l = rng.uniform(0.45, 0.75)  # along the other upper arm
+    l_tuck = rng.uniform(0.15, 0.4)
+    s = 1 if over == "left" else -1
+    phi_tuck = (-s * 0.3 * math.pi) % (2 * math.pi)  # the front of the chest, on the over arm's side
+    phi_arm = 0.25 * math.pi if under == "left" else 1.75 * math.pi  # the front and outer side of the arm
 
-    def goals(off):
-        return {"left": SurfaceGoal("RightArm", l, 0.25 * math.pi, 0.3 + off),
-                "right": SurfaceGoal("LeftArm", l, 1.75 * math.pi, 0.3 + off)}
+    def goals(off):  # the tucked hand first: the other hand's goal moves with that arm
+        return {under: SurfaceGoal("Spine2", l_tuck, phi_tuck, 0.3 + off),
+                over: SurfaceGoal(f"{under.title()}Arm", l, phi_arm, 0.3 + off)}
 
     def base(stage):
-        return merge(arms_down(55 if stage else 50, 90 if stage else 12))
+        return arms_down(55, 90) if stage else arms_down(50, 12)
 
-    return _contact_clip(rng, goals, base, duration, approach=4.0), {"l": l}
+    return _contact_clip(rng, goals, base, duration, approach=2.0), {"over": over, "l": l, "l_tuck": l_tuck}
 
 
 @action("scratch_head", contact=True)
@@ -263,9 +278,13 @@ def touch_shoulder(rng, duration):
     side = _side(rng)  # the hand that reaches across
     l = rng.uniform(0.5, 0.85)
     target = "LeftShoulder" if side == "right" else "RightShoulder"
-    phi = rng.uniform(0.2, 0.45) * math.pi
+    phi = rng.uniform(0.05, 0.3) * math.pi  # the front and top of the shoulder
     phi = phi if target == "LeftShoulder" else (2 * math.pi - phi) % (2 * math.pi)
-    keys = _contact_clip(rng, lambda off: {side: SurfaceGoal(target, l, phi, 0.3 + off)}, lambda s: arms_down(), duration)
+
+    def base(stage):  # reaching across the body brings the shoulder forward
+        return merge(arms_down(), clavicle(side, 25.0, 5.0) if stage else {})
+
+    keys = _contact_clip(rng, lambda off: {side: SurfaceGoal(target, l, phi, 0.3 + off)}, base, duration, approach=3.0)
     return keys, {"side": side, "l": l}
 
 

@@ -18,15 +18,15 @@ facing +Z, the character's left at +X, feet on y = 0) and a skinned character
   arm is not fused with the torso along its length) and left and right legs that meet only through
   the pelvis (they are separate below the crotch);
 * skin weights come from distances to the bone segments, ``w ∝ d^-p`` over the bones of the vertex's
-  own body region (torso, neck, skull, each arm, each leg; :data:`REGIONS`), the region being the
-  primitives that dominate the field there, softened across the seams so that the weights are
-  continuous (so an arm's bones never reach the torso beyond the shoulder seam); at most 4
+  own body region (torso, neck, skull, each arm, each hand, each leg; :data:`REGIONS`), the region
+  being the primitives that dominate the field there, softened across the seams so that the weights
+  are continuous (so an arm's bones never reach the torso beyond the shoulder seam); at most 4
   influences per vertex; a bone
   from joint ``j`` to its child is driven by ``j`` (upper arm -> LeftArm, forearm -> LeftForeArm,
   hand -> LeftHand, thigh -> LeftUpLeg, shin -> LeftLeg, foot -> LeftFoot, toes -> LeftToeBase,
-  neck -> Neck, head -> Head, shoulder top -> LeftShoulder, chest -> Spine2, belly -> Spine/Spine1,
-  pelvis -> Hips). Rows sum to 1; the part labels are derived from the weights by
-  :func:`meshret.character.default_parts` as for every other character.
+  neck -> Neck, head -> Head, shoulder top and the root of the upper arm -> LeftShoulder, chest ->
+  Spine2, belly -> Spine/Spine1, pelvis -> Hips). Rows sum to 1; the part labels are derived from
+  the weights by :func:`meshret.character.default_parts` as for every other character.
 
 :func:`make_population` builds a varied set (the presets, then random shapes) for datasets.
 """
@@ -174,14 +174,19 @@ PRESETS: dict[str, BodyShape] = {
 
 #: Skinning regions: name -> (primitive group, slice of the group's primitives, joints its vertices
 #: may be weighted to, seam width in units of the average height). A vertex belongs to the region
-#: whose primitives dominate the field there, softly across a seam of the given width.
+#: whose primitives dominate the field there, softly across a seam of the given width. The arms take
+#: their clavicle too (the root of the upper arm follows it, as a deltoid does, and folds less into
+#: the torso when the arm comes down or across), and the hands are regions of their own (the palm is
+#: rigid up to a narrow wrist seam, so a flat hand on the body does not sink in at the heel).
 REGIONS: dict[str, tuple[str, slice, tuple[str, ...], float]] = {
     "torso": ("torso", slice(None), ("Hips", "Spine", "Spine1", "Spine2", "Neck", "LeftShoulder", "RightShoulder"),
               0.02),
     "neck": ("head", slice(0, 1), ("Neck",), 0.015),
     "skull": ("head", slice(1, None), ("Head",), 0.015),
-    "left_arm": ("left_arm", slice(None), ("LeftArm", "LeftForeArm", "LeftHand"), 0.014),
-    "right_arm": ("right_arm", slice(None), ("RightArm", "RightForeArm", "RightHand"), 0.014),
+    "left_arm": ("left_arm", slice(0, 2), ("LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand"), 0.014),
+    "right_arm": ("right_arm", slice(0, 2), ("RightShoulder", "RightArm", "RightForeArm", "RightHand"), 0.014),
+    "left_hand": ("left_arm", slice(2, None), ("LeftHand",), 0.01),
+    "right_hand": ("right_arm", slice(2, None), ("RightHand",), 0.01),
     "left_leg": ("left_leg", slice(None), ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"), 0.025),
     "right_leg": ("right_leg", slice(None), ("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"), 0.025),
 }

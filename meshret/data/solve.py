@@ -1,4 +1,4 @@
-"""Solve procedural actions on a character's own body: hand goals -> arm rotations, exactly.
+"""Solve procedural actions on a character's own body: hand goals -> arm rotations, exactly, arms out of the body.
 
 Every keyframe with hand goals is solved on the character's own mesh, analytically:
 
@@ -7,13 +7,24 @@ Every keyframe with hand goals is solved on the character's own mesh, analytical
 2. The hand's global orientation is chosen so that the palm's outward normal faces the surface (or
    the other palm) and the fingers continue the forearm within the tangent plane (two fixed-point
    passes), and the wrist target follows from the rest offset of the palm point from the wrist.
-3. Two-bone IK (law of cosines) places the elbow in the plane of a pole direction (elbows down and
-   out by default); the upper-arm and forearm rotations follow from the bone directions and the
-   bend-plane normal, so the elbow only flexes about its hinge.
+3. Two-bone IK (law of cosines) places the elbow in the plane of a pole direction; the upper-arm
+   and forearm rotations follow from the bone directions and the bend-plane normal, so the elbow
+   only flexes about its hinge.
+4. The arm must stay out of the rest of the body, by the penetration measure itself
+   (:mod:`meshret.metrics.penetration`: generalized winding numbers of the arm's vertices against
+   the body surface without the arms; :meth:`BodyModel.arm_inside`). The elbow's swivel about the
+   shoulder-wrist axis is free (the palm stays on its target whatever it is), and so, within
+   limits, are the clavicle (the shoulder comes forward to reach across the body) and the palm's
+   pitch (the heel lifted, so that the wrist skin, partly skinned to the forearm, stays out of the
+   surface under the hand): :func:`solve_arm_clear` searches the swivels of :data:`SWIVELS` for
+   each of the :data:`POSTURES` in turn, preferring the goal's pole and the plain posture, until one
+   clears the body.
 
-The palm then lands on the target to float precision whenever the target is within reach. An
-optional gradient refinement (:func:`push_out`) moves arms out of the body where an arm point is
-found inside, by a signed-distance proxy against the posed body vertices.
+The palm then lands on the target to float precision whenever the target is within reach. The
+arms are solved one after the other, each goal found on the pose solved so far, so a goal may sit
+on an arm solved before it (arms crossed: one hand on the other arm). An arm without a goal (a
+hanging arm) is raised sideways by the least of :data:`LIFTS` that clears the body: a thick torso
+or arm hangs further out.
 """
 
 from __future__ import annotations
@@ -23,12 +34,37 @@ import math
 import roma
 import torch
 
-from ..kinematics import forward_kinematics, skin, skinning_transforms
+from ..kinematics import expand_points, forward_kinematics, lbs_points, skin, skinning_transforms
+from ..metrics.penetration import split_body
+from ..metrics.winding import FOUR_PI, WindingTree, solid_angle_sums
 from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX, PART_INDEX
-from .actions import Keyframe, MeetGoal, SurfaceGoal
+from .actions import Keyframe, MeetGoal, SurfaceGoal, clavicle
 
 PALM_PHI = {"left": 1.5 * math.pi, "right": 0.5 * math.pi}  # the palm faces -Y in the T-pose
 SIDES = {"left": "Left", "right": "Right"}
+#: Elbow swivels tried about the shoulder-wrist axis, radians away from the goal's pole.
+SWIVELS = torch.arange(-5, 7) * (math.pi / 6)
+#: Finer swivels tried about the best of :data:`SWIVELS` when none clears the body but one nearly
+#: does, radians.
+SWIVEL_REFINE = torch.tensor([-20.0, -10.0, 10.0, 20.0]) * (math.pi / 180)
+#: Cost of swinging the elbow half a turn away from the pole, in percent of the arm inside the body.
+SWIVEL_COST = 0.3
+#: Postures tried in turn while the arm does not clear the body: clavicle forward and up, palm pitch
+#: (heel up), degrees.
+POSTURES = ((0.0, 0.0, 0.0), (10.0, 0.0, 0.0), (0.0, -10.0, 0.0), (10.0, -10.0, 0.0), (20.0, 0.0, 0.0),
+            (0.0, 10.0, 0.0), (20.0, -10.0, 0.0), (30.0, 0.0, 0.0), (30.0, 10.0, 0.0), (20.0, -20.0, 0.0),
+            (30.0, -20.0, 0.0), (0.0, 0.0, 15.0), (40.0, 10.0, 15.0), (40.0, 20.0, 15.0))
+#: Cost of 10° of posture (clavicle turn or palm pitch), in percent of the arm inside the body.
+POSTURE_COST = 0.15
+#: Share of an arm's vertices inside the body (percent) low enough to end the search.
+CLEAR_SHARE = 0.3
+#: Share of an arm's probes inside the body (percent) close enough to clear to look closer (finer
+#: swivels, all the arm's vertices); a probe is about 1 %.
+NEAR_CLEAR = 2.5
+#: Rounds re-solving an arm whose goal moved after its search (keeping its elbow).
+POLISH_PASSES = 2
+#: Sideways raises tried for an arm without a goal until it clears the body, degrees.
+LIFTS = (0.0, 4.0, 8.0, 12.0, 16.0, 20.0, 25.0, 30.0)
 _F = torch.nn.functional
 
 
@@ -48,11 +84,14 @@ def _frame(x, y):
 
 
 class BodyModel:
-    """A character prepared for solving: surface anchors, palms, bone lengths, body proxy."""
+    """A character prepared for solving: surface anchors, palms, bone lengths, arm probes.
 
-    def __init__(self, character, max_body: int = 2000, max_arm: int = 300):
-        import trimesh
+    ``probes_per_arm`` arm vertices of each side are tested against the rest of the body when an
+    elbow swivel and posture are searched (:meth:`arm_inside`); the search's pick is checked on all
+    of them. Keyframes without goals (rest poses) are solved once per body (:attr:`solved`).
+    """
 
+    def __init__(self, character, probes_per_arm: int = 100):
         from ..sensors.bones import BONE_INDEX, bone_endpoints
         from ..sensors.layouts import CoordsLayout
         from ..sensors.scs import extract_sensors
@@ -62,6 +101,7 @@ class BodyModel:
         self.offsets = character.skeleton.offsets
         self.rest = character.rest_joints
         self._anchor_cache: dict = {}
+        self.solved: dict = {}  # keyframes without goals: signature -> (rotations, 0.0)
         ends = bone_endpoints(character)
         self.hand_end = {s: ends[BONE_INDEX[f"{S}Hand"]][1] for s, S in SIDES.items()}
         palms = self.anchors([("LeftHand", 0.45, PALM_PHI["left"]), ("RightHand", 0.45, PALM_PHI["right"])])
@@ -70,18 +110,50 @@ class BodyModel:
         self.upper = {s: float((self.rest[j[f"{S}ForeArm"]] - self.rest[j[f"{S}Arm"]]).norm()) for s, S in SIDES.items()}
         self.fore = {s: float((self.rest[j[f"{S}Hand"]] - self.rest[j[f"{S}ForeArm"]]).norm()) for s, S in SIDES.items()}
         self.arm_length = self.upper["left"] + self.fore["left"]
-        mesh = trimesh.Trimesh(character.vertices.numpy(), character.faces.numpy(), process=False)
-        normals = torch.tensor(mesh.vertex_normals.copy(), dtype=torch.float32)
-        parts = character.parts
-        arm = (parts == PART_INDEX["left_arm"]) | (parts == PART_INDEX["right_arm"])
-        body_idx = (~arm).nonzero()[:, 0]
-        body_idx = body_idx[:: max(1, len(body_idx) // max_body)]
-        w = character.weights
-        attached = w[:, [j[n] for n in ("LeftShoulder", "RightShoulder", "Spine2")]].sum(1) > 0.3
-        arm_idx = (arm & ~attached).nonzero()[:, 0]
-        arm_idx = arm_idx[:: max(1, len(arm_idx) // max_arm)]
-        self.body_points, self.body_normals, self.body_weights = character.vertices[body_idx], normals[body_idx], w[body_idx]
-        self.arm_points, self.arm_weights = character.vertices[arm_idx], w[arm_idx]
+        self._prepare_arm_tests(probes_per_arm)
+
+    def _prepare_arm_tests(self, probes_per_arm: int) -> None:
+        """The arm / body split of the penetration measure, each arm's probes, and per arm the body
+        faces that do not move with it (in a winding tree) and those that do (a small patch)."""
+        ch = self.character
+        parts, V = ch.parts, ch.num_vertices
+        self.split = split_body(ch.faces, parts, ch.vertices)
+        self._expanded = expand_points(ch.vertices, ch.weights)
+        self.arm_vertices, self.probes, self._static, self._moving = {}, {}, {}, {}
+        reference = self.split.extend(ch.vertices[None])[0]
+        weights = torch.cat([ch.weights, ch.weights.new_zeros(len(self.split.apex_groups), 22)])
+        faces = self.split.faces
+        apex_x = torch.tensor([float(ch.vertices[g, 0].mean()) for g in self.split.apex_groups])
+        for side, S in SIDES.items():
+            idx = self.split.arm_index[parts[self.split.arm_index] == PART_INDEX[f"{side}_arm"]]
+            self.arm_vertices[side] = idx
+            self.probes[side] = idx[:: max(1, len(idx) // probes_per_arm)]  # spread: the split's order is coherent
+            arm_w = weights[:, [JOINT_INDEX[f"{S}{k}"] for k in ("Arm", "ForeArm", "Hand")]].sum(1)
+            own_apex = torch.cat([torch.zeros(V, dtype=torch.bool), (apex_x > 0) == (side == "left")])
+            moving = (arm_w[faces] > 0).any(1) | own_apex[faces].any(1)
+            self._static[side] = WindingTree(faces[~moving], reference, leaf_size=16)
+            self._moving[side] = faces[moving]
+
+    def posed_vertices(self, rot: torch.Tensor) -> torch.Tensor:
+        """(C, V, 3) skinned vertices of C poses (C, 22, 3, 3), root at its rest position, cm."""
+        root = self.rest[0].expand(rot.shape[0], 3)
+        g_rot, g_pos = forward_kinematics(rot, root, self.offsets, CANONICAL_PARENTS)
+        return lbs_points(self._expanded, *skinning_transforms(g_rot, g_pos, self.rest))
+
+    def arm_inside(self, rot: torch.Tensor, side: str, dense: bool = False) -> torch.Tensor:
+        """(C,) percentage of one arm's points inside the rest of the body, for C poses.
+
+        The inside test of :func:`meshret.metrics.penetration.penetration` (winding number > 0.5
+        against the body surface without the arms, shoulder cuts capped), on the arm's :attr:`probes`
+        or, ``dense``, on all its vertices. The poses may differ only in this arm's ``Arm``,
+        ``ForeArm`` and ``Hand`` joints: the body faces that do not move with them are summed once
+        with a winding tree, the few that do exactly per pose.
+        """
+        posed = self.split.extend(self.posed_vertices(rot))
+        pts = posed[:, (self.arm_vertices if dense else self.probes)[side]]  # (C, P, 3)
+        w = self._static[side](posed[:1], pts.reshape(-1, 3)).reshape(pts.shape[:2])
+        w = w + _patch_winding(pts, posed[:, self._moving[side]])
+        return (w > 0.5).float().mean(1) * 100
 
     def anchors(self, coords):
         """Rest surface points of semantic coordinates [(bone, l, φ)]: list of (point, normal, weights)."""
@@ -97,6 +169,28 @@ class BodyModel:
             out.append((s.points[i], s.frames[i, 0], s.weights[i]))
         self._anchor_cache[key] = out
         return out
+
+
+def _patch_winding(points: torch.Tensor, tri: torch.Tensor, far: float = 2.0) -> torch.Tensor:
+    """(C, P) winding numbers of small triangle patches (C, F, 3, 3) at points (C, P, 3).
+
+    Exact (summed solid angles) for points within ``far`` patch radii of the patch's centre, its
+    dipole term ``N · (c - p) / |c - p|³ / 4π`` beyond (error below 0.02 at two radii).
+    """
+    a, b, c = tri.unbind(-2)
+    area = 0.5 * torch.linalg.cross(b - a, c - a, dim=-1)
+    centres = (a + b + c) / 3
+    mass = area.norm(dim=-1, keepdim=True)
+    centre = (centres * mass).sum(1) / mass.sum(1).clamp(min=1e-12)
+    radius = (centres - centre[:, None]).norm(dim=-1).amax(1)
+    u = centre[:, None] - points
+    d = u.norm(dim=-1).clamp(min=1e-6)
+    w = (u * area.sum(1)[:, None]).sum(-1) / d ** 3
+    for k in range(points.shape[0]):
+        near = (d[k] <= far * radius[k]).nonzero()[:, 0]
+        if near.numel():
+            w[k, near] = solid_angle_sums(points[k, near], tri[k].expand(near.numel(), -1, -1, -1))
+    return w / FOUR_PI
 
 
 def _posed_point(p, n, w, A_R, A_t):
@@ -125,25 +219,44 @@ def goal_targets(body: BodyModel, key: Keyframe, A_R, A_t):
     return out
 
 
+def _dot(x, y):
+    return (x * y).sum(-1, keepdim=True)
+
+
 def _two_bone(S, W, a, b, pole):
-    """Elbow position for shoulder S, wrist target W, bone lengths a, b, elbow towards ``pole``."""
+    """Elbow positions for shoulder S, wrist targets W (C, 3), bone lengths a, b, elbows towards ``pole``
+    (C, 3); returns the elbows and the wrists actually reached (C, 3)."""
     d_vec = W - S
-    d = d_vec.norm().clamp(abs(a - b) + 1e-3, a + b - 1e-3)
-    u = _F.normalize(d_vec, dim=0)
-    v = pole - (pole @ u) * u
-    if v.norm() < 1e-6:
-        v = torch.tensor([0.0, -1.0, 0.0]) - u[1] * u
-    v = _F.normalize(v, dim=0)
+    d = d_vec.norm(dim=-1, keepdim=True).clamp(abs(a - b) + 1e-3, a + b - 1e-3)
+    u = _F.normalize(d_vec, dim=-1)
+    v = pole - _dot(pole, u) * u
+    down = torch.tensor([0.0, -1.0, 0.0]) - u[:, 1:2] * u  # a pole along the arm: elbow down
+    v = _F.normalize(torch.where(v.norm(dim=-1, keepdim=True) < 1e-6, down, v), dim=-1)
     cos_a = ((a * a + d * d - b * b) / (2 * a * d)).clamp(-1, 1)
     return S + a * (cos_a * u + torch.sqrt(1 - cos_a ** 2) * v), S + d * u
 
 
-def solve_arm(body: BodyModel, side: str, rot: torch.Tensor, target, normal, fingers, pole=None) -> torch.Tensor:
-    """Local rotations (22, 3, 3) with one arm solved so its palm is at ``target`` facing ``-normal``."""
+def default_pole(side: str, pole=None) -> torch.Tensor:
+    """(3,) a goal's elbow pole as a tensor; ``None``: down, out and back."""
+    if pole is not None:
+        return torch.as_tensor(pole, dtype=torch.float32)
+    return torch.tensor([0.5 if side == "left" else -0.5, -1.0, -0.5])
+
+
+def solve_arm(body: BodyModel, side: str, rot: torch.Tensor, target, normal, fingers, pole=None,
+              pitch: float = 0.0) -> torch.Tensor:
+    """Local rotations with one arm solved so its palm is at ``target`` facing ``-normal``.
+
+    ``pole``: the direction the elbow points to, (3,) (see :func:`default_pole`) for one solution
+    (22, 3, 3), or (C, 3) for C solutions (C, 22, 3, 3) that differ in the elbow's swivel only.
+    ``pitch``: the hand tilted by this many degrees about its side axis through the palm point,
+    heel away from the surface (the wrist skin, partly skinned to the forearm, then clears it).
+    """
     S_ = SIDES[side]
     j = {k: JOINT_INDEX[f"{S_}{k}"] for k in ("Shoulder", "Arm", "ForeArm", "Hand")}
-    sgn = 1.0 if side == "left" else -1.0
-    pole = torch.tensor(pole, dtype=torch.float32) if pole is not None else torch.tensor([0.5 * sgn, -1.0, -0.5])
+    pole = default_pole(side, pole)
+    single = pole.ndim == 1
+    pole = pole.reshape(-1, 3)
     rest = body.rest
     p_rest, n_rest, _ = body.palm[side]
     f0 = _F.normalize(body.hand_end[side] - rest[j["Hand"]], dim=0)
@@ -152,34 +265,35 @@ def solve_arm(body: BodyModel, side: str, rot: torch.Tensor, target, normal, fin
     x0 = _F.normalize(rest[j["ForeArm"]] - rest[j["Arm"]], dim=0)
     x0f = _F.normalize(rest[j["Hand"]] - rest[j["ForeArm"]], dim=0)
     h0 = _F.normalize(torch.linalg.cross(x0, torch.tensor([0.0, 0.0, 1.0]), dim=0), dim=0)  # rest hinge axis
-    rot = rot.clone()
     g_rot, g_pos = forward_kinematics(rot[None], rest[0][None], body.offsets, CANONICAL_PARENTS)
-    g_rot, g_pos = g_rot[0], g_pos[0]
-    S = g_pos[j["Arm"]]
-    fdir = fingers if fingers is not None else _F.normalize(target - S, dim=0)
+    S = g_pos[0, j["Arm"]]
+    normal = normal.expand_as(pole)
+    fdir = (fingers if fingers is not None else _F.normalize(target - S, dim=0)).expand_as(pole)
+    up = torch.tensor([0.0, 1.0, 0.0]) - normal[:, 1:2] * normal
     for _ in range(3):
-        fd = fdir - (fdir @ normal) * normal
-        if fd.norm() < 1e-4:
-            fd = torch.tensor([0.0, 1.0, 0.0]) - normal[1] * normal
+        fd = fdir - _dot(fdir, normal) * normal
+        fd = torch.where(fd.norm(dim=-1, keepdim=True) < 1e-4, up, fd)
         R_hand = _frame(fd, normal) @ hand_rest_frame.mT
+        if pitch:
+            side_axis = _F.normalize(torch.linalg.cross(_F.normalize(fd, dim=-1), normal, dim=-1), dim=-1)
+            R_hand = roma.rotvec_to_rotmat(side_axis * math.radians(pitch)) @ R_hand
         W = target - R_hand @ palm_offset
         E, W_reach = _two_bone(S, W, body.upper[side], body.fore[side], pole)
-        x1 = _F.normalize(E - S, dim=0)
-        y1 = _F.normalize(W_reach - E, dim=0)
+        x1 = _F.normalize(E - S, dim=-1)
+        y1 = _F.normalize(W_reach - E, dim=-1)
         if fingers is None:
             fdir = y1  # fingers continue the forearm
-    h1 = torch.linalg.cross(x1, y1, dim=0)
-    if h1.norm() < 1e-5:  # straight arm: hinge from the pole
-        h1 = torch.linalg.cross(x1, -pole, dim=0)
-    h1 = _F.normalize(h1, dim=0)
+    h1 = torch.linalg.cross(x1, y1, dim=-1)
+    straight = h1.norm(dim=-1, keepdim=True) < 1e-5  # straight arm: hinge from the pole
+    h1 = _F.normalize(torch.where(straight, torch.linalg.cross(x1, -pole, dim=-1), h1), dim=-1)
     # (bone direction, hinge) frames at rest and posed: the elbow only bends about its hinge
     R_arm = _frame(x1, h1) @ _frame(x0, h0).mT
     R_fore = _frame(y1, h1) @ _frame(x0f, h0).mT
-    parent = g_rot[j["Shoulder"]]
-    rot[j["Arm"]] = parent.T @ R_arm
-    rot[j["ForeArm"]] = R_arm.T @ R_fore
-    rot[j["Hand"]] = R_fore.T @ R_hand
-    return rot
+    out = rot.expand(pole.shape[0], -1, -1, -1).clone()
+    out[:, j["Arm"]] = g_rot[0, j["Shoulder"]].T @ R_arm
+    out[:, j["ForeArm"]] = R_arm.mT @ R_fore
+    out[:, j["Hand"]] = R_fore.mT @ R_hand
+    return out[0] if single else out
 
 
 ASSIST = {"head": ("Neck", "Head"), "left_leg": ("Hips", "Spine", "Spine1"),
@@ -246,25 +360,189 @@ def _assist(body, key, rot, max_iter: int = 16):
     return rot
 
 
+def with_clavicle(rot: torch.Tensor, side: str, forward: float, up: float) -> torch.Tensor:
+    """Local rotations with one clavicle turned further ``forward`` and ``up`` (degrees, see
+    :func:`meshret.data.actions.clavicle`)."""
+    if not forward and not up:
+        return rot
+    out = rot.clone()
+    j = JOINT_INDEX[f"{SIDES[side]}Shoulder"]
+    out[j] = base_rotations(clavicle(side, forward, up))[j] @ rot[j]
+    return out
+
+
+def _swivel_poles(body: BodyModel, side: str, rot, target, pole, swivels) -> torch.Tensor:
+    """(C, 3) the pole turned about the shoulder-target axis by each swivel (radians)."""
+    axis = _F.normalize(target - _pose(body, rot)[1][JOINT_INDEX[f"{SIDES[side]}Arm"]], dim=0)
+    return roma.rotvec_to_rotmat(swivels[:, None] * axis) @ pole
+
+
+def _swivel_costs(body: BodyModel, side: str, rot, target, normal, fingers, pole, pitch):
+    """Swivel solutions (C, 22, 3, 3), their costs (C,) and their shares of the arm inside (C,).
+
+    :data:`SWIVELS` first; when none clears the probes but one nearly does, :data:`SWIVEL_REFINE`
+    around the cheapest.
+    """
+    def solve(swivels):
+        cands = solve_arm(body, side, rot, target, normal, fingers,
+                          _swivel_poles(body, side, rot, target, pole, swivels), pitch)
+        return cands, body.arm_inside(cands, side)
+
+    swivels = SWIVELS
+    cands, inside = solve(swivels)
+    if 0 < inside.min() <= NEAR_CLEAR:
+        margin = inside + 0.5 * (inside.roll(1) + inside.roll(-1))
+        centre = swivels[int((margin + SWIVEL_COST * swivels.abs() / math.pi).argmin())]
+        more, more_inside = solve(centre + SWIVEL_REFINE)
+        swivels, order = torch.cat([swivels, centre + SWIVEL_REFINE]).sort()
+        cands, inside = torch.cat([cands, more])[order], torch.cat([inside, more_inside])[order]
+    margin = inside + 0.5 * (inside.roll(1) + inside.roll(-1))  # neighbours in angle (a full turn)
+    turn = torch.remainder(swivels + math.pi, 2 * math.pi) - math.pi
+    return cands, margin + SWIVEL_COST * turn.abs() / math.pi, inside
+
+
+def solve_arm_clear(body: BodyModel, side: str, rot: torch.Tensor, goal, previous: tuple | None = None,
+                    others: tuple = (), follow=None):
+    """:func:`solve_arm` with the elbow swivel and posture that keep the arm out of the body.
+
+    ``goal(rot)`` gives the arm's (target, normal, fingers, pole) in a pose (see :func:`goal_targets`).
+    Every swivel of :data:`SWIVELS` (the pole turned about the shoulder-target axis) puts the palm on
+    the target; its cost is the share of the arm's probe points inside the body (plus half of each
+    neighbouring swivel's, which favours a margin) and :data:`SWIVEL_COST` per half turn away from
+    the pole. The :data:`POSTURES` (clavicle, palm pitch) are tried in order, each adding
+    :data:`POSTURE_COST` per 10°. ``previous``, the arm's (posture, elbow direction) at the keyframe
+    before, is kept if it still clears: that posture is tried first and that elbow direction replaces
+    the goal's pole, so that consecutive keyframes (and the frames between) stay alike. The
+    cheapest swivel of each posture is checked on all the arm's vertices (when the probes find it
+    nearly clear), and so are the ``others`` arms (solved before, re-posed by ``follow(rot)`` for the
+    skin this clavicle and arm moved); the first posture with at most :data:`CLEAR_SHARE` of any of
+    them inside the body ends the search. The cheapest solution so checked wins. Returns
+    (rotations (22, 3, 3), posture).
+    """
+    first, elbow = previous if previous is not None else (None, None)
+    best_cost, best = math.inf, None
+    for posture in ((first,) if first else ()) + tuple(p for p in POSTURES if p != first):
+        prot, elev, pitch = posture
+        r = with_clavicle(rot, side, prot, elev)
+        r = follow(r) if follow is not None else r  # the other arms re-solved for the chest it moved
+        target, normal, fingers, pole = goal(r)  # the chest skin follows the clavicle
+        pole = elbow if elbow is not None else default_pole(side, pole)
+        cands, cost, inside = _swivel_costs(body, side, r, target, normal, fingers, pole, pitch)
+        i = int(cost.argmin())
+        cand = follow(cands[i]) if follow is not None else cands[i]  # this arm's skin may carry their goals
+        dense = float(inside[i])  # far from clear on the probes: no need to count every vertex
+        if dense <= NEAR_CLEAR:
+            dense = float(body.arm_inside(cand[None], side, dense=True)[0])
+        for other in others:  # the clavicle moves the chest under the other hand too
+            dense = max(dense, float(body.arm_inside(cand[None], other, dense=True)[0]))
+        total = float(cost[i] - inside[i]) + dense + POSTURE_COST * (abs(prot) + abs(elev) + abs(pitch)) / 10
+        if total < best_cost:
+            best_cost, best = total, (cand, posture)
+        if dense <= CLEAR_SHARE:
+            break
+    return best
+
+
+def _rotate_global(body: BodyModel, rot: torch.Tensor, joint: int, R: torch.Tensor) -> torch.Tensor:
+    """Local rotations with ``joint``'s global rotation pre-multiplied by R (C, 3, 3): (C, 22, 3, 3)."""
+    g_rot, _ = forward_kinematics(rot[None], body.rest[0][None], body.offsets, CANONICAL_PARENTS)
+    parent = g_rot[0, CANONICAL_PARENTS[joint]]
+    out = rot.expand(R.shape[0], -1, -1, -1).clone()
+    out[:, joint] = parent.mT @ R @ parent @ rot[joint]
+    return out
+
+
+def clear_hanging_arm(body: BodyModel, rot: torch.Tensor, side: str) -> torch.Tensor:
+    """Local rotations with one arm (without a goal) raised sideways by the least of :data:`LIFTS` that
+    clears the body, on all the arm's vertices (the highest raise when none does)."""
+    sgn = 1.0 if side == "left" else -1.0
+    R = roma.rotvec_to_rotmat(torch.tensor(LIFTS)[:, None] * (sgn * math.pi / 180) * torch.tensor([0.0, 0.0, 1.0]))
+    cands = _rotate_global(body, rot, JOINT_INDEX[f"{SIDES[side]}Arm"], R)
+    for cand in cands:
+        if body.arm_inside(cand[None], side, dense=True)[0] == 0:
+            return cand
+    return cands[-1]
+
+
+def _elbow_direction(body: BodyModel, rot: torch.Tensor, side: str) -> torch.Tensor:
+    """(3,) shoulder-to-elbow direction of one arm in the pose ``rot``."""
+    g_pos = _pose(body, rot)[1]
+    S_ = SIDES[side]
+    return _F.normalize(g_pos[JOINT_INDEX[f"{S_}ForeArm"]] - g_pos[JOINT_INDEX[f"{S_}Arm"]], dim=0)
+
+
+def _solve_goals(body: BodyModel, key: Keyframe, rot: torch.Tensor, previous: dict) -> torch.Tensor:
+    """Local rotations with the keyframe's hand goals solved, out of the body, from the pose ``rot``.
+
+    The arms are solved in the order of ``key.goals``, each goal found on the pose solved so far: a
+    goal may sit on an arm solved before it (arms crossed: one hand on the other arm). A clavicle
+    turned for one arm moves the chest skin, and with it the goal of an arm solved before that may
+    rest on it: every posture tried re-solves those arms first (keeping their elbows), and they must
+    stay clear too. Last an arm whose goal still moved is solved again for it (:data:`POLISH_PASSES`
+    rounds). ``previous`` (side -> (posture, elbow direction) at the keyframe before, see
+    :func:`solve_arm_clear`) is updated.
+    """
+    def goal(side, rot):
+        return goal_targets(body, key, *_pose(body, rot)[2:])[side]
+
+    def resolve(side, rot):  # the arm solved again for its goal in this pose, keeping its elbow
+        target, normal, fingers, _pole = goal(side, rot)
+        return solve_arm(body, side, rot, target, normal, fingers, _elbow_direction(body, rot, side), postures[side][2])
+
+    def follow(rot, done):
+        for side in done:
+            rot = resolve(side, rot)
+        return rot
+
+    sides, postures = list(goal_targets(body, key, *_pose(body, rot)[2:])), {}
+    for n, side in enumerate(sides):
+        done = tuple(sides[:n])
+        rot, postures[side] = solve_arm_clear(body, side, rot, lambda r, side=side: goal(side, r),
+                                              previous=previous.get(side), others=done,
+                                              follow=lambda r, done=done: follow(r, done))
+    used = {side: goal(side, rot) for side in sides}
+    for _ in range(POLISH_PASSES):
+        for side in sides:
+            if float((goal(side, rot)[0] - used[side][0]).norm()) > 1e-3:
+                rot = resolve(side, rot)
+            used[side] = goal(side, rot)
+    previous.update({side: (postures[side], _elbow_direction(body, rot, side)) for side in sides})
+    return rot
+
+
+def _solve_key(body: BodyModel, key: Keyframe, previous: dict):
+    """(22, 3, 3) local rotations of one keyframe and its largest palm-to-target distance (cm)."""
+    rot = base_rotations(key.base)
+    if key.goals:
+        rot = _solve_goals(body, key, _assist(body, key, rot), previous)
+    sides = set(goal_targets(body, key, *_pose(body, rot)[2:])) if key.goals else set()
+    for side in SIDES:
+        if side not in sides:
+            rot = clear_hanging_arm(body, rot, side)
+    err = 0.0
+    if key.goals:  # measured against the goals of the final pose (a goal on an arm moves with it)
+        _, _, A_R, A_t = _pose(body, rot)
+        for side, (target, *_rest) in goal_targets(body, key, A_R, A_t).items():
+            p, n, w = body.palm[side]
+            err = max(err, float((skin(p[None], w[None], A_R, A_t)[0] - target).norm()))
+    return rot, err
+
+
 def solve_keyframes(body: BodyModel, keyframes: list[Keyframe], return_report: bool = False):
     """(K, 22, 3, 3) local rotations of keyframes, their hand goals solved on this body.
 
-    With ``return_report`` also the largest palm-to-target distance per keyframe (cm).
+    With ``return_report`` also the largest palm-to-target distance per keyframe (cm). The keyframes
+    are solved in order, each arm keeping its posture and elbow of the previous keyframe if they
+    still clear the body (an approach and its contact look alike); a keyframe seen before is not
+    solved again, and one without goals (the rest pose of most clips) is solved once per body.
     """
-    out, report = [], []
+    out, report, solved, previous = [], [], {}, {}
     for key in keyframes:
-        rot = base_rotations(key.base)
-        err = 0.0
-        if key.goals:
-            rot = _assist(body, key, rot)
-            _, _, A_R, A_t = _pose(body, rot)
-            goals = goal_targets(body, key, A_R, A_t)
-            for side, (target, normal, fingers, pole) in goals.items():
-                rot = solve_arm(body, side, rot, target, normal, fingers, pole)
-            _, _, A_R, A_t = _pose(body, rot)
-            for side, (target, *_rest) in goals.items():
-                p, n, w = body.palm[side]
-                err = max(err, float((skin(p[None], w[None], A_R, A_t)[0] - target).norm()))
+        sig = repr((sorted(key.base.items()), sorted(key.goals.items())))
+        cache = solved if key.goals else body.solved
+        if sig not in cache:
+            cache[sig] = _solve_key(body, key, previous)
+        rot, err = cache[sig]
         out.append(rot)
         report.append(err)
     rots = torch.stack(out)

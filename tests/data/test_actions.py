@@ -19,6 +19,19 @@ def bodies():
     return {name: BodyModel(make_character(name, seed=0, name=name)) for name in BODIES}
 
 
+@pytest.fixture(scope="module")
+def clip_of(bodies):
+    """(body, action) -> variation 0 synthesised on that body, once per module."""
+    cache = {}
+
+    def get(body, action):
+        if (body, action) not in cache:
+            cache[body, action] = synthesize(bodies[body], plan(action, 0))
+        return cache[body, action]
+
+    return get
+
+
 def test_library_covers_the_issue():
     need = {"clap", "pray", "hands_on_hips", "hand_on_chest", "arms_crossed", "scratch_head", "hands_on_knees",
             "touch_shoulder", "hands_behind_head", "wave", "walk_in_place", "reach", "idle"}
@@ -33,12 +46,11 @@ def test_plans_are_deterministic_and_vary():
 
 
 @pytest.mark.parametrize("body", BODIES)
-def test_contacts_hold(bodies, body):
+def test_contacts_hold(clip_of, body):
     """The palm is on its target (< 1 cm) at every contact key, measured by posing the palm's own sensor."""
-    bm = bodies[body]
     reached = 0
     for action in CONTACT:
-        clip = synthesize(bm, plan(action, 0))
+        clip = clip_of(body, action)
         assert clip.contact_frames.any(), action
         if clip.goal_error <= 1.0:
             reached += 1
@@ -48,15 +60,11 @@ def test_contacts_hold(bodies, body):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="open (issue 4): linear blend skinning folds the upper arm into the torso at "
-                   "the shoulder and crossed forearms pass through the chest; measured max per-frame arm penetration "
-                   "on the average body: clap 12 %, arms_crossed 58 %, touch_shoulder 32 %, idle 1.4 %")
 @pytest.mark.parametrize("body", BODIES)
-def test_arms_stay_out_of_the_body(bodies, body):
-    bm = bodies[body]
-    ch = bm.character
+def test_arms_stay_out_of_the_body(bodies, clip_of, body):
+    ch = bodies[body].character
     for action in CONTACT:
-        clip = synthesize(bm, plan(action, 0))
+        clip = clip_of(body, action)
         if clip.goal_error > 1.0:
             continue
         m = clip.motion
