@@ -71,8 +71,6 @@ def test_diagnosis_flags_mousey_angry():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="open (issue 4): the generated clap still puts 6.5 % of the arm vertices "
-                   "inside the body on average (LBS at the shoulder, elbows close to the torso)")
 def test_diagnosis_does_not_flag_a_generated_clap():
     from meshret.data.actions import plan
     from meshret.data.bodies import make_character

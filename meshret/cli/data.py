@@ -44,11 +44,16 @@ def run(args) -> int:
     index = load_index(folder)
     if args.data_command == "make":
         n_clips = sum(c["clips"] for c in index["characters"])
-        dropped = sum(len(c["dropped"]) for c in index["characters"])
+        reasons: dict[str, int] = {}
+        for c in index["characters"]:
+            for d in c["dropped"]:
+                reason = d.get("reason", "contact out of reach")
+                reasons[reason] = reasons.get(reason, 0) + 1
+        left_out = ", ".join(f"{n} {r}" for r, n in sorted(reasons.items())) or "none"
         heights = [c["height"] for c in index["characters"]]
         print(f"dataset: {folder}")
         print(f"{len(index['characters'])} bodies ({min(heights):.0f}-{max(heights):.0f} cm), {n_clips} clips at "
-              f"{cfg.fps:g} fps, {dropped} (body, clip) pairs out of reach and left out; "
+              f"{cfg.fps:g} fps; (body, clip) pairs left out: {left_out}; "
               f"built in {index['build_seconds']} s, this call took {time.time() - t0:.1f} s")
         return 0
     from ..data.show import contact_sheet

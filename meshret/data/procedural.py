@@ -3,8 +3,11 @@
 ``build_procedural(...)`` generates ``n_characters`` bodies (:mod:`meshret.data.bodies`) and, on each
 of them, every (action, variation) of :mod:`meshret.data.actions` solved on that body
 (:mod:`meshret.data.solve`), at 30 fps. A clip whose contact cannot be reached on a body (a short-armed
-body and the back of its head) is left out for that body and listed in the index, so every clip
-that exists is a valid ground truth for every other body that has the same (action, variation).
+body and the back of its head), or that still puts :data:`MAX_ARM_INSIDE` or more of an arm's
+vertices inside the rest of the body on a checked frame, is left out for that body and listed in the
+index with the reason, so every clip that exists is a valid ground truth for every other body that
+has the same (action, variation). The check is the one an animator's review would make, with the
+metric of :func:`meshret.metrics.penetration.penetration` on every :data:`CHECK_EVERY`-th frame.
 
 The result lives in a versioned cache folder (``$MESHRET_DATA`` or ``~/.cache/meshret/data``) named by
 the generator version and a hash of the settings; re-running reuses it, and a changed generator
@@ -28,6 +31,10 @@ from ..character import Character
 from .actions import ACTIONS, plan
 
 GENERATOR_SERIES = "1"
+#: Largest share of arm vertices inside the rest of the body a kept clip may have on a checked frame.
+MAX_ARM_INSIDE = 0.01
+#: The builder's penetration check poses every this many frames of each clip.
+CHECK_EVERY = 3
 
 
 def _generator_version() -> str:
@@ -73,6 +80,9 @@ def _build_character(args):
     from .solve import BodyModel
     from .synth import synthesize
 
+    from ..metrics.penetration import penetration
+    from ..metrics.posing import pose_vertices
+
     cfg = ProceduralConfig(**cfg_dict)
     ch = make_character(shape, seed=cfg.seed * 1000 + index, name=f"proc_{index:03d}_{style}", resolution=cfg.resolution)
     body = BodyModel(ch)
@@ -82,11 +92,21 @@ def _build_character(args):
             p = plan(action, v, seed=cfg.seed, duration=tuple(cfg.duration))
             clip = synthesize(body, p, fps=cfg.fps)
             if clip.goal_error > 1.0:
-                dropped.append({"action": action, "variation": v, "goal_error": clip.goal_error})
+                dropped.append({"action": action, "variation": v, "reason": "contact out of reach",
+                                "goal_error": clip.goal_error})
+                continue
+            m = clip.motion
+            idx = torch.arange(0, m.num_frames, CHECK_EVERY)
+            inside = float(penetration(pose_vertices(ch, m.matrices()[idx], m.root[idx]), ch.faces, ch.parts,
+                                       ch.arm_radius).ratio.max())
+            if inside >= MAX_ARM_INSIDE:
+                dropped.append({"action": action, "variation": v, "reason": "arm inside the body",
+                                "goal_error": clip.goal_error, "arm_inside": round(inside, 4)})
                 continue
             clips.append({"action": action, "variation": v, "motion": f"{action}_{v:02d}", "contact": p.contact,
                           "root": clip.motion.root, "rotations": clip.motion.rotations,
-                          "contact_frames": clip.contact_frames, "goal_error": clip.goal_error})
+                          "contact_frames": clip.contact_frames, "goal_error": clip.goal_error,
+                          "arm_inside": inside})
     out = Path(out_dir)
     atomic_torch_save(ch.to_dict(), out / "characters" / f"{ch.name}.pt")
     atomic_torch_save({"character": ch.name, "fps": cfg.fps, "clips": clips}, out / "clips" / f"{ch.name}.pt")

@@ -63,8 +63,10 @@ CLEAR_SHARE = 0.3
 NEAR_CLEAR = 2.5
 #: Rounds re-solving an arm whose goal moved after its search (keeping its elbow).
 POLISH_PASSES = 2
-#: Sideways raises tried for an arm without a goal until it clears the body, degrees.
-LIFTS = (0.0, 4.0, 8.0, 12.0, 16.0, 20.0, 25.0, 30.0)
+#: Sideways turns tried for an arm without a goal until it clears the body, degrees, in the order
+#: tried: raises (positive) clear a hanging arm of the hips and belly, lowers (negative) take a
+#: raised, bent arm's hand away from the head (a wave on a large-headed body).
+LIFTS = (0.0, 4.0, -4.0, 8.0, -8.0, 12.0, -12.0, 16.0, -16.0, 20.0, -20.0, 25.0, -25.0, 30.0, -30.0)
 _F = torch.nn.functional
 
 
@@ -453,15 +455,15 @@ def _rotate_global(body: BodyModel, rot: torch.Tensor, joint: int, R: torch.Tens
 
 
 def clear_hanging_arm(body: BodyModel, rot: torch.Tensor, side: str) -> torch.Tensor:
-    """Local rotations with one arm (without a goal) raised sideways by the least of :data:`LIFTS` that
-    clears the body, on all the arm's vertices (the highest raise when none does)."""
+    """Local rotations with one arm (without a goal) turned sideways by the first of :data:`LIFTS`
+    that clears the body, on all the arm's vertices (the highest raise when none does)."""
     sgn = 1.0 if side == "left" else -1.0
     R = roma.rotvec_to_rotmat(torch.tensor(LIFTS)[:, None] * (sgn * math.pi / 180) * torch.tensor([0.0, 0.0, 1.0]))
     cands = _rotate_global(body, rot, JOINT_INDEX[f"{SIDES[side]}Arm"], R)
     for cand in cands:
         if body.arm_inside(cand[None], side, dense=True)[0] == 0:
             return cand
-    return cands[-1]
+    return cands[LIFTS.index(max(LIFTS))]
 
 
 def _elbow_direction(body: BodyModel, rot: torch.Tensor, side: str) -> torch.Tensor:

@@ -80,3 +80,14 @@ def test_same_action_same_timing_on_two_bodies(bodies):
     b = synthesize(bodies["obese"], plan("hands_on_hips", 2))
     assert a.motion.num_frames == b.motion.num_frames
     assert torch.equal(a.contact_frames, b.contact_frames)
+
+
+@pytest.mark.slow
+def test_a_raised_waving_arm_keeps_out_of_a_large_head():
+    """The cartoon's head is 1.75x: the waving arm is lowered just enough for the hand to pass beside it."""
+    body = BodyModel(make_character("cartoon", seed=0, name="cartoon"))
+    m = synthesize(body, plan("wave", 0)).motion
+    idx = torch.arange(0, m.num_frames, 3)
+    ch = body.character
+    ratio = penetration(pose_vertices(ch, m.matrices()[idx], m.root[idx]), ch.faces, ch.parts, ch.arm_radius).ratio
+    assert float(ratio.max()) < 0.01
