@@ -37,6 +37,13 @@ from .rotations import matrix_to_6d, rotation_6d_to_matrix
 from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
+#: Joints the refinement leaves as the initial motion has them. Every term but ``rec`` and ``ef`` is
+#: blind to the body's facing, so a free root rotation random-walks under Adam (Angry → Peasant_Man
+#: from Copy: the hips turned 73° on average, rotation jitter 1.17× the source's; fixed: 1.00×); and a
+#: free spine leans the torso away from the arms instead of moving the arms (45° on average), which
+#: changes what the motion means. Fixed torso on that pair: penetration 0.17× Copy, rotation jitter
+#: 0.98×; Angry → Sporty_Granny 0.31× → 0.28×.
+TORSO = ("Hips", "Spine", "Spine1", "Spine2")
 DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
                    "vertex_penetration": 0.0, "inside": 500.0, "contact": 7.0,
                    "curve": 3000.0}
@@ -227,7 +234,7 @@ def _lowpass(knots: torch.Tensor, passes: int) -> torch.Tensor:
 def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.02,
                   weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
                   seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
-                  smooth_init: bool = True, trace: list | None = None):
+                  smooth_init: bool = True, fixed_joints: tuple[str, ...] = TORSO, trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
     The result is the source's rotations plus a smooth curve: a residual on the 6D rotations at knots
@@ -239,6 +246,9 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     quickstart model on Angry → AJ); without it the initial motion is kept whole and the curve starts
     at 0. From Copy both are the same. Each step evaluates the losses on one window of
     ``frames_per_step`` frames (:func:`window_starts`; all frames when the clip is shorter).
+
+    ``fixed_joints`` keep the initial motion's rotations (by default :data:`TORSO`): the refinement
+    moves the limbs, the neck and the head.
     """
     from tqdm.auto import tqdm
 
@@ -270,6 +280,10 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         delta0 = _lowpass(torch.linalg.lstsq(basis, residual).solution.reshape(-1, 22, 6), 3)
         q_init = q_src[0]
     delta = delta0.clone().requires_grad_(True)
+    if fixed_joints:  # no gradient, so Adam never moves them (the initial motion's rotation is kept)
+        free = torch.ones(1, 22, 1)
+        free[:, [JOINT_INDEX[n] for n in fixed_joints]] = 0.0
+        delta.register_hook(lambda g: g * free)
     opt = torch.optim.Adam([delta], lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps, 1), eta_min=0.1 * lr)
     gen = torch.Generator().manual_seed(seed)
