@@ -39,10 +39,14 @@ from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
 #: Joints the refinement leaves as the initial motion has them. Every term but ``rec`` and ``ef`` is
 #: blind to the body's facing, so a free root rotation random-walks under Adam (Angry → Peasant_Man
-#: from Copy: the hips turned 73° on average, rotation jitter 1.17× the source's; fixed: 1.00×); and a
-#: free spine leans the torso away from the arms instead of moving the arms (45° on average), which
-#: changes what the motion means. Fixed torso on that pair: penetration 0.17× Copy, rotation jitter
-#: 0.98×; Angry → Sporty_Granny 0.31× → 0.28×.
+#: from Copy: the hips turned 73° on average, rotation jitter 1.17× the source's; fixed: 1.00×).
+ROOT = ("Hips",)
+#: ``rec`` factors of joints that should move little: free, the spine leans the torso away from the
+#: arms instead of moving the arms (Angry → Peasant_Man: 45° on average), which changes what the
+#: motion means; fixed, the arms cannot use a small lean (Angry → AJ keeps 0.26 of the source's
+#: contacts against Copy's 0.30). At 10: 0.33, penetration 0.23× Copy.
+STIFF_JOINTS = {"Spine": 10.0, "Spine1": 10.0, "Spine2": 10.0}
+#: The torso, for ``fixed_joints=TORSO`` (limbs, neck and head move only).
 TORSO = ("Hips", "Spine", "Spine1", "Spine2")
 DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
                    "vertex_penetration": 0.0, "inside": 500.0, "contact": 7.0,
@@ -234,7 +238,8 @@ def _lowpass(knots: torch.Tensor, passes: int) -> torch.Tensor:
 def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.02,
                   weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
                   seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
-                  smooth_init: bool = True, fixed_joints: tuple[str, ...] = TORSO, trace: list | None = None):
+                  smooth_init: bool = True, fixed_joints: tuple[str, ...] = ROOT,
+                  stiff_joints: dict[str, float] | None = None, trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
     The result is the source's rotations plus a smooth curve: a residual on the 6D rotations at knots
@@ -247,8 +252,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     at 0. From Copy both are the same. Each step evaluates the losses on one window of
     ``frames_per_step`` frames (:func:`window_starts`; all frames when the clip is shorter).
 
-    ``fixed_joints`` keep the initial motion's rotations (by default :data:`TORSO`): the refinement
-    moves the limbs, the neck and the head.
+    ``fixed_joints`` keep the initial motion's rotations (by default :data:`ROOT`); ``stiff_joints``
+    (name -> factor, by default :data:`STIFF_JOINTS`) multiply the ``rec`` term on those joints.
     """
     from tqdm.auto import tqdm
 
@@ -280,6 +285,9 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         delta0 = _lowpass(torch.linalg.lstsq(basis, residual).solution.reshape(-1, 22, 6), 3)
         q_init = q_src[0]
     delta = delta0.clone().requires_grad_(True)
+    rec_weight = torch.ones(22, 1)
+    for name, factor in (STIFF_JOINTS if stiff_joints is None else stiff_joints).items():
+        rec_weight[JOINT_INDEX[name]] = float(factor)
     if fixed_joints:  # no gradient, so Adam never moves them (the initial motion's rotation is kept)
         free = torch.ones(1, 22, 1)
         free[:, [JOINT_INDEX[n] for n in fixed_joints]] = 0.0
@@ -303,7 +311,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         posed = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root[None, sl], tgt["offsets"], CANONICAL_PARENTS)
         field_pred = field.compute(posed, sel, tgt["sensor_valid"], src["sensor_valid"], coords, height=tgt["height"])
         terms = {"dmi": dmi({"field_src": field_src, "field_pred": field_pred})}
-        terms["rec"] = ((q - q_src[0, sl]) ** 2).mean()
+        terms["rec"] = (((q - q_src[0, sl]) ** 2) * rec_weight).mean()
         terms["ef"] = (global_rotations(q, ee) - glob_src[0, sl]).pow(2).sum((-1, -2)).mean()
         arm_pts, body_pts, body_n, joints, skin_tf = dense.pose(R[0], root[sl])
         if F >= 3:

@@ -74,10 +74,10 @@ def test_retarget_refine_flag_alone_means_the_default_steps():
     assert parser.parse_args(base).refine is None
 
 
-def test_refinement_moves_the_limbs_and_keeps_the_torso():
-    """The torso joints keep Copy's rotations exactly (a free root random-walks: nothing but ``rec``
+def test_refinement_moves_the_limbs_and_keeps_the_root():
+    """The root keeps Copy's rotation exactly (free, it random-walks: nothing but ``rec`` and ``ef``
     sees the facing); the arms are moved out of the body."""
-    from meshret.refine import TORSO
+    from meshret.refine import ROOT
     from meshret.retarget import Retargeter
     from meshret.skeleton import JOINT_INDEX
 
@@ -86,7 +86,7 @@ def test_refinement_moves_the_limbs_and_keeps_the_torso():
     m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(100, 124)
     copy = Retargeter.copy().retarget(m, src, tgt)
     refined = Retargeter.copy().retarget(m, src, tgt, refine=4)
-    torso = [JOINT_INDEX[n] for n in TORSO]
+    torso = [JOINT_INDEX[n] for n in ROOT]
     limbs = [JOINT_INDEX[n] for n in ("LeftArm", "RightArm", "LeftForeArm", "RightForeArm")]
     assert torch.allclose(refined.rotations[:, torso], copy.rotations[:, torso], atol=1e-5)
     assert (refined.rotations[:, limbs] - copy.rotations[:, limbs]).abs().max() > 1e-3
