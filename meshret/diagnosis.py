@@ -15,8 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from .losses.penetration import ARM_PARTS
-from .metrics.penetration import penetration
-from .metrics.posing import pose_vertices
+from .metrics.penetration import motion_penetration
 
 FLAG_RATIO = 0.02
 
@@ -68,9 +67,7 @@ def diagnose(character, motion, *, step: int = 1, layout="paper") -> SourceDiagn
     """Diagnose ``motion`` on ``character`` (its performer), every ``step``-th frame."""
     from .sensors import extract_sensors
 
-    frames = torch.arange(0, motion.num_frames, max(1, int(step)))
-    posed = pose_vertices(character, motion.matrices()[frames], motion.root[frames])
-    res = penetration(posed, character.faces, character.parts, character.arm_radius, with_depth=True)
+    frames, res = motion_penetration(character, motion, step, with_depth=True)
     mask, depth = res.mask, res.depth
     arm_v = torch.isin(character.parts, torch.tensor(ARM_PARTS))
     sensors = extract_sensors(character, layout)

@@ -46,8 +46,6 @@ ROOT = ("Hips",)
 #: motion means; fixed, the arms cannot use a small lean (Angry → AJ keeps 0.26 of the source's
 #: contacts against Copy's 0.30). At 10: 0.33, penetration 0.23× Copy.
 STIFF_JOINTS = {"Spine": 10.0, "Spine1": 10.0, "Spine2": 10.0}
-#: The torso, for ``fixed_joints=TORSO`` (limbs, neck and head move only).
-TORSO = ("Hips", "Spine", "Spine1", "Spine2")
 DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
                    "vertex_penetration": 0.0, "inside": 500.0, "contact": 7.0,
                    "curve": 3000.0}

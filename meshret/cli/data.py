@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from pathlib import Path
 
 
@@ -44,11 +45,7 @@ def run(args) -> int:
     index = load_index(folder)
     if args.data_command == "make":
         n_clips = sum(c["clips"] for c in index["characters"])
-        reasons: dict[str, int] = {}
-        for c in index["characters"]:
-            for d in c["dropped"]:
-                reason = d.get("reason", "contact out of reach")
-                reasons[reason] = reasons.get(reason, 0) + 1
+        reasons = Counter(d["reason"] for c in index["characters"] for d in c["dropped"])
         left_out = ", ".join(f"{n} {r}" for r, n in sorted(reasons.items())) or "none"
         heights = [c["height"] for c in index["characters"]]
         print(f"dataset: {folder}")

@@ -80,8 +80,7 @@ def _build_character(args):
     from .solve import BodyModel
     from .synth import synthesize
 
-    from ..metrics.penetration import penetration
-    from ..metrics.posing import pose_vertices
+    from ..metrics.penetration import motion_penetration
 
     cfg = ProceduralConfig(**cfg_dict)
     ch = make_character(shape, seed=cfg.seed * 1000 + index, name=f"proc_{index:03d}_{style}", resolution=cfg.resolution)
@@ -95,10 +94,7 @@ def _build_character(args):
                 dropped.append({"action": action, "variation": v, "reason": "contact out of reach",
                                 "goal_error": clip.goal_error})
                 continue
-            m = clip.motion
-            idx = torch.arange(0, m.num_frames, CHECK_EVERY)
-            inside = float(penetration(pose_vertices(ch, m.matrices()[idx], m.root[idx]), ch.faces, ch.parts,
-                                       ch.arm_radius).ratio.max())
+            inside = float(motion_penetration(ch, clip.motion, CHECK_EVERY)[1].ratio.max())
             if inside >= MAX_ARM_INSIDE:
                 dropped.append({"action": action, "variation": v, "reason": "arm inside the body",
                                 "goal_error": clip.goal_error, "arm_inside": round(inside, 4)})

@@ -237,6 +237,16 @@ def penetration(posed: torch.Tensor, faces: torch.Tensor, parts: torch.Tensor, a
     return PenetrationResult(mask, ratio, winding, depth)
 
 
+def motion_penetration(character, motion, step: int = 1, **kwargs) -> tuple[torch.Tensor, PenetrationResult]:
+    """``motion`` posed on ``character`` every ``step``-th frame and measured with :func:`penetration`
+    (the character's own arm radius); returns (F,) frame indices and the result over those frames."""
+    from .posing import pose_vertices
+
+    frames = torch.arange(0, motion.num_frames, max(1, int(step)))
+    posed = pose_vertices(character, motion.matrices()[frames], motion.root[frames])
+    return frames, penetration(posed, character.faces, character.parts, character.arm_radius, **kwargs)
+
+
 def penetration_mask(posed, faces, parts, arm_radius=None, **kwargs) -> torch.Tensor:
     """(T, V) bool: arm vertices inside the body; see :func:`penetration`."""
     return penetration(posed, faces, parts, arm_radius, **kwargs).mask

@@ -7,8 +7,7 @@ from meshret.data.actions import ACTIONS, plan
 from meshret.data.bodies import make_character
 from meshret.data.solve import BodyModel
 from meshret.data.synth import synthesize
-from meshret.metrics.penetration import penetration
-from meshret.metrics.posing import pose_vertices
+from meshret.metrics.penetration import motion_penetration
 
 BODIES = ["average", "obese", "child"]
 CONTACT = [a for a, f in ACTIONS.items() if f.contact]
@@ -67,11 +66,8 @@ def test_arms_stay_out_of_the_body(bodies, clip_of, body):
         clip = clip_of(body, action)
         if clip.goal_error > 1.0:
             continue
-        m = clip.motion
         # arm vertices inside the rest of the body: under 1 % on every sampled frame of the whole clip
-        idx = torch.arange(0, m.num_frames, 3)
-        posed = pose_vertices(ch, m.matrices()[idx], m.root[idx])
-        ratio = penetration(posed, ch.faces, ch.parts, ch.arm_radius).ratio
+        ratio = motion_penetration(ch, clip.motion, 3)[1].ratio
         assert float(ratio.max()) < 0.01, (body, action, float(ratio.max()))
 
 
@@ -86,8 +82,5 @@ def test_same_action_same_timing_on_two_bodies(bodies):
 def test_a_raised_waving_arm_keeps_out_of_a_large_head():
     """The cartoon's head is 1.75x: the waving arm is lowered just enough for the hand to pass beside it."""
     body = BodyModel(make_character("cartoon", seed=0, name="cartoon"))
-    m = synthesize(body, plan("wave", 0)).motion
-    idx = torch.arange(0, m.num_frames, 3)
-    ch = body.character
-    ratio = penetration(pose_vertices(ch, m.matrices()[idx], m.root[idx]), ch.faces, ch.parts, ch.arm_radius).ratio
+    ratio = motion_penetration(body.character, synthesize(body, plan("wave", 0)).motion, 3)[1].ratio
     assert float(ratio.max()) < 0.01
