@@ -113,24 +113,37 @@ class _InsideArms:
         self.body_n = expand_vectors(normals[self.body_index], w[self.body_index])
         self.margin = float(margin)
 
-    def term(self, A_R: torch.Tensor, A_t: torch.Tensor, radius: float, stride: int = 1) -> torch.Tensor:
+    def inside(self, A_R: torch.Tensor, A_t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(T, N, 3, 3), (T, N, 3) skinning transforms -> the posed mesh (T, V, 3) and (T, A) bool: which
+        sampled arm vertices are inside (no gradient)."""
+        with torch.no_grad():
+            posed = lbs_points(self.all, A_R, A_t)
+            arm = posed[:, self.arm_index]
+            T, A = arm.shape[:2]
+            frame = torch.arange(T).repeat_interleave(A)
+            wn = self.split.tree(self.split.extend(posed), arm.reshape(-1, 3), frame)
+            return posed, (wn > 0.5).reshape(T, A)
+
+    def term(self, A_R: torch.Tensor, A_t: torch.Tensor, radius: float, stride: int = 1,
+             frame_weights: torch.Tensor | None = None, counts: list | None = None) -> torch.Tensor:
         """(T, N, 3, 3), (T, N, 3) skinning transforms -> the push-out term (differentiable in them).
 
         ``stride``: evaluate every ``stride``-th frame only (the refinement's correction is a linear
         curve between knots, so neighbouring frames carry the same information).
+        ``frame_weights`` (T,): a factor per frame (the adaptive multipliers of :func:`refine_motion`).
+        ``counts``: if given, the (T // stride,) inside counts of the evaluated frames are appended.
         """
         from scipy.spatial import cKDTree
 
         A_R, A_t = A_R[::stride], A_t[::stride]
         arm = lbs_points(self.arm, A_R, A_t)  # (T, A, 3)
+        posed, inside = self.inside(A_R.detach(), A_t.detach())
+        T, A = inside.shape
+        if counts is not None:
+            counts.append(inside.sum(1))
+        if not inside.any():
+            return arm.sum() * 0.0
         with torch.no_grad():
-            posed = lbs_points(self.all, A_R.detach(), A_t.detach())
-            T, A = arm.shape[:2]
-            frame = torch.arange(T).repeat_interleave(A)
-            wn = self.split.tree(self.split.extend(posed), arm.detach().reshape(-1, 3), frame)
-            inside = (wn > 0.5).reshape(T, A)
-            if not inside.any():
-                return arm.sum() * 0.0
             body = posed[:, self.body_index]
             normals = torch.nn.functional.normalize(lbs_vectors(self.body_n, A_R.detach()), dim=-1)
             goal = torch.zeros(T, A, 3)
@@ -143,11 +156,14 @@ class _InsideArms:
         # counts vertices, not depth), smooth at the goal
         eps = 0.05
         d = (((arm - goal) ** 2).sum(-1) / radius ** 2 + eps ** 2).sqrt() - eps
+        if frame_weights is not None:
+            d = d * frame_weights[::stride, None]
         return (d * inside).sum() / (T * A)
 
 
 def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0,
-                 src_normals=None) -> torch.Tensor:
+                 src_normals=None, frame_weights: torch.Tensor | None = None, tgt_normals=None,
+                 thickness: float = 0.0) -> torch.Tensor:
     """mean relu(|d_B|/R_B - |d_A|/R_A - slack)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points.
 
     ``src_normals`` (T, S, 3): the source's sensor normals. Where given, a source hand sensor behind a
@@ -157,6 +173,7 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
     distances would hold the target's hand inside, while the clean ones are what a hand on the
     surface there has. ``slack`` (arm radii) lets a pair drift apart that much for free (the
     kept-contact measure allows 0.5, :func:`~meshret.metrics.contact.kept_contact_share`).
+    ``frame_weights`` (T,): a factor per frame (the adaptive multipliers of :func:`refine_motion`).
     """
     rel = src_pts[:, hands, None, :] - src_pts[:, None, body, :]  # (T, H, B, 3)
     contact = rel.norm(dim=-1) / radius_src < 2.0
@@ -164,11 +181,37 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
         n = src_normals[:, None, body, :]
         rel = rel - torch.clamp((rel * n).sum(-1, keepdim=True), max=0.0) * n
     d_a = rel.norm(dim=-1) / radius_src
-    d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
+    if tgt_normals is not None and thickness > 0:
+        rel_b = tgt_pts[:, hands, None, :] - tgt_pts[:, None, body, :]
+        n_b = tgt_normals[:, None, body, :]
+        out = (rel_b * n_b).sum(-1, keepdim=True).clamp(0.0, thickness * radius_tgt)
+        d_b = (rel_b - out * n_b).norm(dim=-1) / radius_tgt
+    else:
+        d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
     ok = contact & valid[hands][:, None] & valid[body][None, :]
     if not ok.any():
         return d_b.sum() * 0.0
-    return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
+    err = torch.relu(d_b - d_a - slack) ** 2
+    if frame_weights is not None:
+        err = err * frame_weights[:, None, None]
+    return err[ok].sum() / ok.sum()
+
+
+def kept_contacts_per_frame(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt,
+                            tolerance: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """(T,) kept and (T,) all source hand contacts per frame, as :func:`~meshret.metrics.contact.kept_contact_share`
+    counts them (raw source distance under 2 arm radii, kept within ``tolerance`` arm radii); (T, S, 3) points."""
+    with torch.no_grad():
+        d_a = torch.cdist(src_pts[:, hands], src_pts[:, body]) / radius_src
+        d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
+        ok = (d_a < 2.0) & valid[hands][:, None] & valid[body][None, :]
+        kept = ok & ((d_b - d_a).abs() <= tolerance)
+        return kept.sum((1, 2)), ok.sum((1, 2))
+
+
+def update_multipliers(lam: torch.Tensor, violated: torch.Tensor, factor: float, low: float, high: float) -> torch.Tensor:
+    """Per-frame penalty multipliers: ×``factor`` where the frame's goal is violated, ÷``factor`` elsewhere, in [low, high]."""
+    return torch.where(violated, lam * factor, lam / factor).clamp(low, high)
 
 
 def spline_basis(T: int, spacing: int) -> torch.Tensor:
@@ -237,7 +280,10 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                   weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
                   seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
                   smooth_init: bool = True, fixed_joints: tuple[str, ...] = ROOT,
-                  stiff_joints: dict[str, float] | None = None, trace: list | None = None):
+                  stiff_joints: dict[str, float] | None = None, adaptive: bool = True,
+                  contact_thickness: float = 0.0, inside_goal: float = 0.2, contact_margin: float = 0.05, adaptive_factor: float = 1.2,
+                  inside_range: tuple[float, float] = (1.0, 4.0), contact_range: tuple[float, float] = (0.2, 4.0),
+                  trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
     The result is the source's rotations plus a smooth curve: a residual on the 6D rotations at knots
@@ -300,6 +346,20 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                                       height=src["height"])
         if hasattr(field, "clean_source"):
             field_src_all = field.clean_source(field_src_all, posed_src, src["arm_radius"])
+    adaptive = adaptive and inside is not None
+    lam_in, lam_c = torch.ones(T), torch.ones(T)
+    if adaptive:  # Copy's (the source's rotations on the target) per-frame figures: the goals
+        copy_inside, copy_kept, copy_pairs = torch.zeros(T), torch.zeros(T), torch.zeros(T)
+        with torch.no_grad():
+            for a in range(0, T, F):
+                sl = slice(a, a + F)
+                R0 = rotation_6d_to_matrix(q_src[0, sl])
+                copy_inside[sl] = inside.inside(*dense.pose(R0, root[sl])[4])[1].sum(1).float()
+                posed0 = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R0[None], root[None, sl],
+                                      tgt["offsets"], CANONICAL_PARENTS)
+                k, n = kept_contacts_per_frame(posed_src[0, sl, :, 0], posed0[0, :, :, 0], hands, ~arm, both_valid,
+                                               src["arm_radius"][0], R_arm[0])
+                copy_kept[sl], copy_pairs[sl] = k.float(), n.float()
     bar = tqdm(window_starts(T, F, steps, gen), desc="meshret refine", disable=not progress)
     for s in bar:
         sl = slice(s, s + F)
@@ -324,11 +384,23 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                                                        posed[:, :, ~arm, 1], R_arm, sv, pv)
         if w["vertex_penetration"] > 0:
             terms["vertex_penetration"] = penetration_penalty(arm_pts[None], body_pts[None], body_n[None], R_arm)
+        counts: list = []
         if inside is not None:
-            terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride)
+            terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride,
+                                          frame_weights=lam_in[sl].clone(), counts=counts)
         terms["contact"] = contact_term(posed_src[0, sl, :, 0], posed[0, :, :, 0], hands, ~arm, both_valid,
                                         src["arm_radius"][0], R_arm[0], contact_slack,
-                                        posed_src[0, sl, :, 1])
+                                        posed_src[0, sl, :, 1], frame_weights=lam_c[sl].clone(),
+                                        tgt_normals=posed[0, :, :, 1], thickness=contact_thickness)
+        if adaptive:  # raise the push-out where a frame keeps too much of Copy's penetration, the
+            # contacts where it keeps fewer of the source's contacts than Copy does
+            idx = torch.arange(s, s + F)[::inside_stride]
+            lam_in[idx] = update_multipliers(lam_in[idx], counts[0] > inside_goal * copy_inside[idx],
+                                             adaptive_factor, *inside_range)
+            k, n = kept_contacts_per_frame(posed_src[0, sl, :, 0], posed[0, :, :, 0].detach(), hands, ~arm,
+                                           both_valid, src["arm_radius"][0], R_arm[0])
+            lost = k.float() < (copy_kept[sl] / copy_pairs[sl].clamp(min=1) + contact_margin) * n.float()
+            lam_c[sl] = update_multipliers(lam_c[sl], lost, adaptive_factor, *contact_range)
         if w["curve"] > 0 and delta.shape[0] > 2:  # the correction's own acceleration, over all knots
             terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
         loss = sum(w[k] * v for k, v in terms.items())
@@ -337,7 +409,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         opt.step()
         sched.step()
         if trace is not None:
-            trace.append({k: float(v.detach()) for k, v in terms.items()})
+            trace.append({**{k: float(v.detach()) for k, v in terms.items()},
+                          "lam_inside": float(lam_in.mean()), "lam_contact": float(lam_c.mean())})
         if progress:
             bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
     with torch.no_grad():
