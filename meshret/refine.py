@@ -23,6 +23,9 @@ The correction is a cubic B-spline over time (knots every 5 frames), so it adds 
 works on one window of 96 frames, the windows tiling the clip evenly; the learning rate follows a
 cosine schedule down to a tenth. The root trajectory is kept (the explicit hip-height rule).
 
+The ``inside`` and ``contact`` weights are scaled per frame by multipliers that follow goals set by
+Copy on the same pair (see :func:`refine_motion`, ``adaptive``).
+
 Measured (``benchmarks/bench_noisy_sources.py``): see the README's noisy-sources section.
 """
 
@@ -162,8 +165,7 @@ class _InsideArms:
 
 
 def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0,
-                 src_normals=None, frame_weights: torch.Tensor | None = None, tgt_normals=None,
-                 thickness: float = 0.0) -> torch.Tensor:
+                 src_normals=None) -> torch.Tensor:
     """mean relu(|d_B|/R_B - |d_A|/R_A - slack)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points.
 
     ``src_normals`` (T, S, 3): the source's sensor normals. Where given, a source hand sensor behind a
@@ -173,7 +175,6 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
     distances would hold the target's hand inside, while the clean ones are what a hand on the
     surface there has. ``slack`` (arm radii) lets a pair drift apart that much for free (the
     kept-contact measure allows 0.5, :func:`~meshret.metrics.contact.kept_contact_share`).
-    ``frame_weights`` (T,): a factor per frame (the adaptive multipliers of :func:`refine_motion`).
     """
     rel = src_pts[:, hands, None, :] - src_pts[:, None, body, :]  # (T, H, B, 3)
     contact = rel.norm(dim=-1) / radius_src < 2.0
@@ -181,20 +182,11 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
         n = src_normals[:, None, body, :]
         rel = rel - torch.clamp((rel * n).sum(-1, keepdim=True), max=0.0) * n
     d_a = rel.norm(dim=-1) / radius_src
-    if tgt_normals is not None and thickness > 0:
-        rel_b = tgt_pts[:, hands, None, :] - tgt_pts[:, None, body, :]
-        n_b = tgt_normals[:, None, body, :]
-        out = (rel_b * n_b).sum(-1, keepdim=True).clamp(0.0, thickness * radius_tgt)
-        d_b = (rel_b - out * n_b).norm(dim=-1) / radius_tgt
-    else:
-        d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
+    d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
     ok = contact & valid[hands][:, None] & valid[body][None, :]
     if not ok.any():
         return d_b.sum() * 0.0
-    err = torch.relu(d_b - d_a - slack) ** 2
-    if frame_weights is not None:
-        err = err * frame_weights[:, None, None]
-    return err[ok].sum() / ok.sum()
+    return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
 
 
 def kept_contacts_per_frame(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt,
@@ -281,7 +273,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                   seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
                   smooth_init: bool = True, fixed_joints: tuple[str, ...] = ROOT,
                   stiff_joints: dict[str, float] | None = None, adaptive: bool = True,
-                  contact_thickness: float = 0.0, inside_goal: float = 0.2, contact_margin: float = 0.05, adaptive_factor: float = 1.2,
+                  contact_layout: str = "paper", inside_goal: float = 0.2, contact_margin: float = 0.02, adaptive_factor: float = 1.2,
                   inside_range: tuple[float, float] = (1.0, 4.0), contact_range: tuple[float, float] = (0.2, 4.0),
                   trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
@@ -298,6 +290,29 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
 
     ``fixed_joints`` keep the initial motion's rotations (by default :data:`ROOT`); ``stiff_joints``
     (name -> factor, by default :data:`STIFF_JOINTS`) multiply the ``rec`` term on those joints.
+
+    With ``adaptive`` (the default) the ``inside`` and ``contact`` weights carry multipliers, updated
+    after every step (:func:`update_multipliers`) against goals measured once on Copy (the source's
+    rotations on the target) for the same pair:
+
+    - ``inside``, one per frame, updated on the frames the step's push-out saw: ×``adaptive_factor``
+      where a frame still has more than ``inside_goal`` of Copy's inside arm vertices while the clip
+      keeps Copy's share of contacts (below), ÷ elsewhere, within ``inside_range``. Contacts come
+      first: pressed regardless, the push-out took Angry → AJ from the quickstart checkpoint to 0.12×
+      Copy's penetration but 0.23 of the contacts against Copy's 0.30. The ``smooth`` term of each
+      frame follows this multiplier;
+    - ``contact``, one for the clip: ×``adaptive_factor`` while the clip keeps a smaller share of the
+      source's hand contacts than Copy plus ``contact_margin`` (the kept-contact measure, from every
+      frame's latest count, :func:`kept_contacts_per_frame`), ÷ otherwise, within ``contact_range``.
+      Clip-wide, not per frame: a hand that Copy keeps inside the belly is "kept" there and cannot
+      stay so once pushed out; contacts Copy lost elsewhere (other proportions) make up for it.
+
+    One weight set cannot serve every body: the contact term that keeps AJ's contacts pulls
+    Sporty_Granny's hands into her body where Copy had no contact to keep (Angry, the first 240
+    frames: Copy 0.9 % of arm vertices inside, refined 6.3 % with contacts held, 0.6 % without). The
+    multipliers relax the contacts once Copy's share is beaten and press the push-out where
+    penetration stays; the goals are relative to Copy because some penetration is the target mesh's
+    own (a shoulder folding under LBS) and no rotation removes it.
     """
     from tqdm.auto import tqdm
 
@@ -320,8 +335,24 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     arm = (parts == ARM_PARTS[0]) | (parts == ARM_PARTS[1])
     from .sensors.bones import BONE_INDEX
 
-    hands = torch.isin(coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
-    both_valid = src["sensor_valid"][0] & tgt["sensor_valid"][0]
+    # contacts on the metric's sensors, whatever layout the model was trained with: on the quickstart
+    # model's 144 sensors, Angry -> AJ kept Copy's share by their own count (the multiplier fell to
+    # its floor) but 0.24 by the metric's 288, against Copy's 0.30
+    from .data.bank import CharacterBank
+
+    cbank = CharacterBank.from_characters([source, target], contact_layout)
+    c_src, c_tgt = cbank.select(torch.tensor([0])), cbank.select(torch.tensor([1]))
+    c_body = ~((cbank.parts == ARM_PARTS[0]) | (cbank.parts == ARM_PARTS[1]))
+    hands = torch.isin(cbank.coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
+    both_valid = c_src["sensor_valid"][0] & c_tgt["sensor_valid"][0]
+    with torch.no_grad():
+        c_posed_src = pose_sensors(c_src["sensors"], c_src["sensor_weights"], rotation_6d_to_matrix(q_src),
+                                   source_motion.root[None], c_src["offsets"], CANONICAL_PARENTS)[0]
+
+    def contact_sensors(R_window, frames):
+        """(1, F, 22, 3, 3) rotations -> (F, S, 3) the target's contact sensors, posed."""
+        return pose_sensors(c_tgt["sensors"], c_tgt["sensor_weights"], R_window, root[None, frames],
+                            c_tgt["offsets"], CANONICAL_PARENTS)[0, :, :, 0]
     basis = spline_basis(T, knot_spacing)
     delta0 = torch.zeros(basis.shape[1], 22, 6)
     if smooth_init:
@@ -347,7 +378,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         if hasattr(field, "clean_source"):
             field_src_all = field.clean_source(field_src_all, posed_src, src["arm_radius"])
     adaptive = adaptive and inside is not None
-    lam_in, lam_c = torch.ones(T), torch.ones(T)
+    lam_in, lam_c = torch.ones(T), torch.ones(())  # per-frame push-out, one clip-wide contact multiplier
     if adaptive:  # Copy's (the source's rotations on the target) per-frame figures: the goals
         copy_inside, copy_kept, copy_pairs = torch.zeros(T), torch.zeros(T), torch.zeros(T)
         with torch.no_grad():
@@ -355,11 +386,11 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                 sl = slice(a, a + F)
                 R0 = rotation_6d_to_matrix(q_src[0, sl])
                 copy_inside[sl] = inside.inside(*dense.pose(R0, root[sl])[4])[1].sum(1).float()
-                posed0 = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R0[None], root[None, sl],
-                                      tgt["offsets"], CANONICAL_PARENTS)
-                k, n = kept_contacts_per_frame(posed_src[0, sl, :, 0], posed0[0, :, :, 0], hands, ~arm, both_valid,
-                                               src["arm_radius"][0], R_arm[0])
+                k, n = kept_contacts_per_frame(c_posed_src[sl, :, 0], contact_sensors(R0[None], sl), hands, c_body,
+                                               both_valid, src["arm_radius"][0], R_arm[0])
                 copy_kept[sl], copy_pairs[sl] = k.float(), n.float()
+        kept_now = copy_kept.clone()  # every frame's latest kept count (Copy's until a step sees it)
+        kept_goal = copy_kept.sum() + contact_margin * copy_pairs.sum()
     bar = tqdm(window_starts(T, F, steps, gen), desc="meshret refine", disable=not progress)
     for s in bar:
         sl = slice(s, s + F)
@@ -374,7 +405,11 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         arm_pts, body_pts, body_n, joints, skin_tf = dense.pose(R[0], root[sl])
         if F >= 3:
             acc = joints[2:] - 2 * joints[1:-1] + joints[:-2]
-            terms["smooth"] = (acc ** 2).sum(-1).mean() / h ** 2 * 900.0
+            # where the push-out is pressed, smoothness is pressed as much: the multipliers trade
+            # penetration against the fidelity terms, not against jitter (Angry -> Man from Copy,
+            # rotation jitter 1.08x the source's without, 0.97x with)
+            fw = lam_in[sl][1:-1, None].clone() if adaptive else torch.ones(F - 2, 1)
+            terms["smooth"] = ((acc ** 2).sum(-1) * fw).mean() / h ** 2 * 900.0
         else:
             terms["smooth"] = torch.zeros(())
         sv = tgt["sensor_valid"][:, ~arm][:, None].expand(1, F, -1)
@@ -388,19 +423,21 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         if inside is not None:
             terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride,
                                           frame_weights=lam_in[sl].clone(), counts=counts)
-        terms["contact"] = contact_term(posed_src[0, sl, :, 0], posed[0, :, :, 0], hands, ~arm, both_valid,
+        c_posed = contact_sensors(R, sl)
+        terms["contact"] = contact_term(c_posed_src[sl, :, 0], c_posed, hands, c_body, both_valid,
                                         src["arm_radius"][0], R_arm[0], contact_slack,
-                                        posed_src[0, sl, :, 1], frame_weights=lam_c[sl].clone(),
-                                        tgt_normals=posed[0, :, :, 1], thickness=contact_thickness)
+                                        c_posed_src[sl, :, 1]) * lam_c.clone()
         if adaptive:  # raise the push-out where a frame keeps too much of Copy's penetration, the
-            # contacts where it keeps fewer of the source's contacts than Copy does
-            idx = torch.arange(s, s + F)[::inside_stride]
-            lam_in[idx] = update_multipliers(lam_in[idx], counts[0] > inside_goal * copy_inside[idx],
-                                             adaptive_factor, *inside_range)
-            k, n = kept_contacts_per_frame(posed_src[0, sl, :, 0], posed[0, :, :, 0].detach(), hands, ~arm,
+            # contacts while the clip keeps fewer of the source's contacts than Copy does
+            k, _ = kept_contacts_per_frame(c_posed_src[sl, :, 0], c_posed.detach(), hands, c_body,
                                            both_valid, src["arm_radius"][0], R_arm[0])
-            lost = k.float() < (copy_kept[sl] / copy_pairs[sl].clamp(min=1) + contact_margin) * n.float()
-            lam_c[sl] = update_multipliers(lam_c[sl], lost, adaptive_factor, *contact_range)
+            kept_now[sl] = k.float()
+            short = kept_now.sum() < kept_goal
+            lam_c = update_multipliers(lam_c, short, adaptive_factor, *contact_range)
+            # the push-out is pressed only while the clip keeps Copy's contacts: contacts first
+            idx = torch.arange(s, s + F)[::inside_stride]
+            lam_in[idx] = update_multipliers(lam_in[idx], (counts[0] > inside_goal * copy_inside[idx]) & ~short,
+                                             adaptive_factor, *inside_range)
         if w["curve"] > 0 and delta.shape[0] > 2:  # the correction's own acceleration, over all knots
             terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
         loss = sum(w[k] * v for k, v in terms.items())
@@ -410,7 +447,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         sched.step()
         if trace is not None:
             trace.append({**{k: float(v.detach()) for k, v in terms.items()},
-                          "lam_inside": float(lam_in.mean()), "lam_contact": float(lam_c.mean())})
+                          "lam_inside": float(lam_in.mean()), "lam_contact": float(lam_c)})
         if progress:
             bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
     with torch.no_grad():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 import meshret
@@ -90,3 +91,59 @@ def test_refinement_moves_the_limbs_and_keeps_the_root():
     limbs = [JOINT_INDEX[n] for n in ("LeftArm", "RightArm", "LeftForeArm", "RightForeArm")]
     assert torch.allclose(refined.rotations[:, torso], copy.rotations[:, torso], atol=1e-5)
     assert (refined.rotations[:, limbs] - copy.rotations[:, limbs]).abs().max() > 1e-3
+
+
+def test_per_frame_kept_contacts_add_up_to_the_metric():
+    """The refinement's per-frame contact counts are the kept-contact metric's, frame by frame."""
+    from meshret.metrics.contact import kept_contact_share
+    from meshret.refine import kept_contacts_per_frame
+
+    g = torch.Generator().manual_seed(3)
+    T, S = 7, 30
+    src = torch.randn(T, S, 3, generator=g) * 3.0
+    tgt = src * 1.2 + torch.randn(T, S, 3, generator=g) * 0.6
+    hands = torch.zeros(S, dtype=torch.bool)
+    hands[:6] = True
+    valid = torch.rand(S, generator=g) > 0.1
+    kept, pairs = kept_contacts_per_frame(src, tgt, hands, ~hands, valid, 2.0, 2.4)
+    share, n = kept_contact_share(src, tgt, hands.nonzero()[:, 0], (~hands).nonzero()[:, 0], valid, valid, 2.0, 2.4)
+    assert int(pairs.sum()) == n > 0
+    assert float(kept.sum() / pairs.sum()) == pytest.approx(float(share))
+    for t in (0, T - 1):  # one frame alone is the metric on that frame
+        s_t, n_t = kept_contact_share(src[t:t + 1], tgt[t:t + 1], hands.nonzero()[:, 0], (~hands).nonzero()[:, 0],
+                                      valid, valid, 2.0, 2.4)
+        assert int(pairs[t]) == n_t and (n_t == 0 or int(kept[t]) == round(float(s_t) * n_t))
+
+
+def test_multipliers_rise_where_a_goal_is_missed_and_stay_in_range():
+    from meshret.refine import update_multipliers
+
+    lam = torch.tensor([1.0, 1.0, 3.9, 0.25])
+    out = update_multipliers(lam, torch.tensor([True, False, True, False]), 1.2, 0.2, 4.0)
+    assert torch.allclose(out, torch.tensor([1.2, 1 / 1.2, 4.0, 0.25 / 1.2]))
+    assert update_multipliers(torch.tensor([0.2]), torch.tensor([False]), 1.2, 0.2, 4.0).item() == pytest.approx(0.2)
+
+
+def test_adaptive_refinement_presses_contacts_first_then_the_push_out():
+    """From Copy on a penetrating real pair: while the clip keeps Copy's share of contacts (a goal
+    always met, ``contact_margin=-1``) the push-out multiplier rises and the contact one falls; while
+    it does not (``contact_margin=1``, never met) the contact multiplier rises and the push-out one
+    stays at 1. ``adaptive=False`` leaves both at 1."""
+    from meshret.retarget import Retargeter
+
+    src = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+    tgt = meshret.load_character(shared_path("mixamo", "characters", "Peasant_Man.npz"))
+    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(100, 124)
+
+    def trace(steps, **options):
+        out: list = []
+        Retargeter.copy().retarget(m, src, tgt, refine=steps, refine_options={"trace": out, **options})
+        return out
+
+    met = trace(4, contact_margin=-1.0)
+    assert met[-1]["lam_inside"] > 1.0 and met[-1]["lam_contact"] == pytest.approx(1.2 ** -4)
+    assert all(1.0 <= t["lam_inside"] <= 4.0 and 0.2 <= t["lam_contact"] <= 4.0 for t in met)
+    missed = trace(4, contact_margin=1.0)
+    assert all(t["lam_inside"] == 1.0 for t in missed) and missed[-1]["lam_contact"] == pytest.approx(1.2 ** 4)
+    off = trace(2, adaptive=False)
+    assert all(t["lam_inside"] == 1.0 and t["lam_contact"] == 1.0 for t in off)
