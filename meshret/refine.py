@@ -23,8 +23,9 @@ The correction is a cubic B-spline over time (knots every 5 frames), so it adds 
 works on one window of 96 frames, the windows tiling the clip evenly; the learning rate follows a
 cosine schedule down to a tenth. The root trajectory is kept (the explicit hip-height rule).
 
-The ``inside`` and ``contact`` weights are scaled per frame by multipliers that follow goals set by
-Copy on the same pair (see :func:`refine_motion`, ``adaptive``).
+The ``inside`` weight (per frame) and the ``contact`` weight (per clip) carry multipliers that follow
+goals set by Copy on the same pair (see :func:`refine_motion`, ``adaptive``); the contacts are
+counted on the metric's sensors (``contact_layout``), whatever layout the model uses.
 
 Measured (``benchmarks/bench_noisy_sources.py``): see the README's noisy-sources section.
 """
@@ -191,8 +192,12 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
 
 def kept_contacts_per_frame(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt,
                             tolerance: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
-    """(T,) kept and (T,) all source hand contacts per frame, as :func:`~meshret.metrics.contact.kept_contact_share`
-    counts them (raw source distance under 2 arm radii, kept within ``tolerance`` arm radii); (T, S, 3) points."""
+    """(T,) kept and (T,) all source hand contacts per frame; (T, S, 3) points.
+
+    Counted as :func:`~meshret.metrics.contact.kept_contact_share` counts them: a contact is a pair
+    under 2 arm radii apart in the source, kept where the target's distance is within ``tolerance``
+    arm radii of it.
+    """
     with torch.no_grad():
         d_a = torch.cdist(src_pts[:, hands], src_pts[:, body]) / radius_src
         d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
@@ -201,8 +206,9 @@ def kept_contacts_per_frame(src_pts, tgt_pts, hands, body, valid, radius_src, ra
         return kept.sum((1, 2)), ok.sum((1, 2))
 
 
-def update_multipliers(lam: torch.Tensor, violated: torch.Tensor, factor: float, low: float, high: float) -> torch.Tensor:
-    """Per-frame penalty multipliers: ×``factor`` where the frame's goal is violated, ÷``factor`` elsewhere, in [low, high]."""
+def update_multipliers(lam: torch.Tensor, violated: torch.Tensor, factor: float, low: float,
+                       high: float) -> torch.Tensor:
+    """Penalty multipliers: ×``factor`` where the goal is violated, ÷``factor`` elsewhere, within [low, high]."""
     return torch.where(violated, lam * factor, lam / factor).clamp(low, high)
 
 
@@ -273,8 +279,9 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                   seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
                   smooth_init: bool = True, fixed_joints: tuple[str, ...] = ROOT,
                   stiff_joints: dict[str, float] | None = None, adaptive: bool = True,
-                  contact_layout: str = "paper", inside_goal: float = 0.2, contact_margin: float = 0.02, adaptive_factor: float = 1.2,
-                  inside_range: tuple[float, float] = (1.0, 4.0), contact_range: tuple[float, float] = (0.2, 4.0),
+                  contact_layout: str = "paper", inside_goal: float = 0.2, contact_margin: float = 0.02,
+                  adaptive_factor: float = 1.2, inside_range: tuple[float, float] = (1.0, 4.0),
+                  contact_range: tuple[float, float] = (0.2, 4.0),
                   trace: list | None = None):
     """Refine (T, 22, 6) rotations for the target; returns (q, root).
 
@@ -386,8 +393,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                 sl = slice(a, a + F)
                 R0 = rotation_6d_to_matrix(q_src[0, sl])
                 copy_inside[sl] = inside.inside(*dense.pose(R0, root[sl])[4])[1].sum(1).float()
-                k, n = kept_contacts_per_frame(c_posed_src[sl, :, 0], contact_sensors(R0[None], sl), hands, c_body,
-                                               both_valid, src["arm_radius"][0], R_arm[0])
+                k, n = kept_contacts_per_frame(c_posed_src[sl, :, 0], contact_sensors(R0[None], sl), hands,
+                                               c_body, both_valid, src["arm_radius"][0], R_arm[0])
                 copy_kept[sl], copy_pairs[sl] = k.float(), n.float()
         kept_now = copy_kept.clone()  # every frame's latest kept count (Copy's until a step sees it)
         kept_goal = copy_kept.sum() + contact_margin * copy_pairs.sum()
