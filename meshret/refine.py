@@ -37,6 +37,7 @@ import torch
 from .kinematics import expand_points, expand_vectors, forward_kinematics, lbs_points, lbs_vectors, skinning_transforms
 from .losses import DMIConsistencyLoss, global_rotations, penetration_penalty
 from .losses.penetration import ARM_PARTS
+from .metrics.contact import kept_contacts_per_frame
 from .rotations import matrix_to_6d, rotation_6d_to_matrix
 from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
@@ -135,7 +136,7 @@ class _InsideArms:
         ``stride``: evaluate every ``stride``-th frame only (the refinement's correction is a linear
         curve between knots, so neighbouring frames carry the same information).
         ``frame_weights`` (T,): a factor per frame (the adaptive multipliers of :func:`refine_motion`).
-        ``counts``: if given, the (T // stride,) inside counts of the evaluated frames are appended.
+        ``counts``: if given, the inside counts of the evaluated frames (every ``stride``-th) are appended.
         """
         from scipy.spatial import cKDTree
 
@@ -188,22 +189,6 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
     if not ok.any():
         return d_b.sum() * 0.0
     return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
-
-
-def kept_contacts_per_frame(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt,
-                            tolerance: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
-    """(T,) kept and (T,) all source hand contacts per frame; (T, S, 3) points.
-
-    Counted as :func:`~meshret.metrics.contact.kept_contact_share` counts them: a contact is a pair
-    under 2 arm radii apart in the source, kept where the target's distance is within ``tolerance``
-    arm radii of it.
-    """
-    with torch.no_grad():
-        d_a = torch.cdist(src_pts[:, hands], src_pts[:, body]) / radius_src
-        d_b = torch.cdist(tgt_pts[:, hands], tgt_pts[:, body]) / radius_tgt
-        ok = (d_a < 2.0) & valid[hands][:, None] & valid[body][None, :]
-        kept = ok & ((d_b - d_a).abs() <= tolerance)
-        return kept.sum((1, 2)), ok.sum((1, 2))
 
 
 def update_multipliers(lam: torch.Tensor, violated: torch.Tensor, factor: float, low: float,
@@ -310,7 +295,8 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
       frame follows this multiplier;
     - ``contact``, one for the clip: ×``adaptive_factor`` while the clip keeps a smaller share of the
       source's hand contacts than Copy plus ``contact_margin`` (the kept-contact measure, from every
-      frame's latest count, :func:`kept_contacts_per_frame`), ÷ otherwise, within ``contact_range``.
+      frame's latest count, :func:`~meshret.metrics.contact.kept_contacts_per_frame`), ÷ otherwise,
+      within ``contact_range``.
       Clip-wide, not per frame: a hand that Copy keeps inside the belly is "kept" there and cannot
       stay so once pushed out; contacts Copy lost elsewhere (other proportions) make up for it.
 
@@ -352,6 +338,13 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     c_body = ~((cbank.parts == ARM_PARTS[0]) | (cbank.parts == ARM_PARTS[1]))
     hands = torch.isin(cbank.coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
     both_valid = c_src["sensor_valid"][0] & c_tgt["sensor_valid"][0]
+    hand_idx, body_idx = hands.nonzero()[:, 0], c_body.nonzero()[:, 0]
+
+    def kept_contacts(posed_window, frames):
+        """(F, S, 3) the target's contact sensors -> (F,) kept and (F,) all source contacts (the metric's count)."""
+        return kept_contacts_per_frame(c_posed_src[frames, :, 0], posed_window, hand_idx, body_idx,
+                                       c_src["sensor_valid"][0], c_tgt["sensor_valid"][0],
+                                       float(src["arm_radius"][0]), float(R_arm[0]))
     with torch.no_grad():
         c_posed_src = pose_sensors(c_src["sensors"], c_src["sensor_weights"], rotation_6d_to_matrix(q_src),
                                    source_motion.root[None], c_src["offsets"], CANONICAL_PARENTS)[0]
@@ -393,8 +386,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                 sl = slice(a, a + F)
                 R0 = rotation_6d_to_matrix(q_src[0, sl])
                 copy_inside[sl] = inside.inside(*dense.pose(R0, root[sl])[4])[1].sum(1).float()
-                k, n = kept_contacts_per_frame(c_posed_src[sl, :, 0], contact_sensors(R0[None], sl), hands,
-                                               c_body, both_valid, src["arm_radius"][0], R_arm[0])
+                k, n = kept_contacts(contact_sensors(R0[None], sl), sl)
                 copy_kept[sl], copy_pairs[sl] = k.float(), n.float()
         kept_now = copy_kept.clone()  # every frame's latest kept count (Copy's until a step sees it)
         kept_goal = copy_kept.sum() + contact_margin * copy_pairs.sum()
@@ -433,12 +425,10 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
         c_posed = contact_sensors(R, sl)
         terms["contact"] = contact_term(c_posed_src[sl, :, 0], c_posed, hands, c_body, both_valid,
                                         src["arm_radius"][0], R_arm[0], contact_slack,
-                                        c_posed_src[sl, :, 1]) * lam_c.clone()
+                                        c_posed_src[sl, :, 1]) * lam_c
         if adaptive:  # raise the push-out where a frame keeps too much of Copy's penetration, the
             # contacts while the clip keeps fewer of the source's contacts than Copy does
-            k, _ = kept_contacts_per_frame(c_posed_src[sl, :, 0], c_posed.detach(), hands, c_body,
-                                           both_valid, src["arm_radius"][0], R_arm[0])
-            kept_now[sl] = k.float()
+            kept_now[sl] = kept_contacts(c_posed.detach(), sl)[0].float()
             short = kept_now.sum() < kept_goal
             lam_c = update_multipliers(lam_c, short, adaptive_factor, *contact_range)
             # the push-out is pressed only while the clip keeps Copy's contacts: contacts first

@@ -94,9 +94,8 @@ def test_refinement_moves_the_limbs_and_keeps_the_root():
 
 
 def test_per_frame_kept_contacts_add_up_to_the_metric():
-    """The refinement's per-frame contact counts are the kept-contact metric's, frame by frame."""
-    from meshret.metrics.contact import kept_contact_share
-    from meshret.refine import kept_contacts_per_frame
+    """The per-frame contact counts the refinement steers by are the kept-contact metric's, frame by frame."""
+    from meshret.metrics.contact import kept_contact_share, kept_contacts_per_frame
 
     g = torch.Generator().manual_seed(3)
     T, S = 7, 30
@@ -105,7 +104,8 @@ def test_per_frame_kept_contacts_add_up_to_the_metric():
     hands = torch.zeros(S, dtype=torch.bool)
     hands[:6] = True
     valid = torch.rand(S, generator=g) > 0.1
-    kept, pairs = kept_contacts_per_frame(src, tgt, hands, ~hands, valid, 2.0, 2.4)
+    kept, pairs = kept_contacts_per_frame(src, tgt, hands.nonzero()[:, 0], (~hands).nonzero()[:, 0], valid, valid,
+                                          2.0, 2.4)
     share, n = kept_contact_share(src, tgt, hands.nonzero()[:, 0], (~hands).nonzero()[:, 0], valid, valid, 2.0, 2.4)
     assert int(pairs.sum()) == n > 0
     assert float(kept.sum() / pairs.sum()) == pytest.approx(float(share))

@@ -5,7 +5,7 @@ registered in :data:`meshret.registry.METRICS` as ``mse``, ``mse_lc``, ``contact
 ``penetration`` and ``jitter``. :mod:`.posing` poses a character (FK joints, LBS vertices) for them.
 """
 
-from .contact import ContactError, contact_distances, contact_error, kept_contact_share
+from .contact import ContactError, contact_distances, contact_error, kept_contact_share, kept_contacts_per_frame
 from .jitter import Jitter, jitter
 from .joints import JointMSE, LocalJointMSE, joint_mse
 from .penetration import PenetrationRatio, penetration, penetration_mask, penetration_ratio, split_body
@@ -13,7 +13,7 @@ from .posing import joint_positions, pose_motion, pose_vertices, rest_pose
 from .winding import WindingTree, winding_number_exact
 
 __all__ = [
-    "ContactError", "contact_distances", "contact_error", "kept_contact_share",
+    "ContactError", "contact_distances", "contact_error", "kept_contact_share", "kept_contacts_per_frame",
     "Jitter", "jitter", "JointMSE", "LocalJointMSE", "joint_mse",
     "PenetrationRatio", "penetration", "penetration_mask", "penetration_ratio", "split_body",
     "joint_positions", "pose_motion", "pose_vertices", "rest_pose", "WindingTree", "winding_number_exact",

@@ -42,7 +42,8 @@ def _valid(v, shape_ts) -> torch.Tensor:
 
 
 def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
-                      radius_src: float = 1.0, radius_tgt: float = 1.0, frames_per_step: int = 64):
+                      radius_src: float = 1.0, radius_tgt: float = 1.0, frames_per_step: int = 64,
+                      return_frames: bool = False):
     """Normalised distances of the source contact pairs in the source and the retargeted motion.
 
     Args:
@@ -52,10 +53,12 @@ def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, vali
         valid_src, valid_tgt: (S,), (T, S) or (*B, T, S) bool sensor validity on A and on B.
         radius_src, radius_tgt: arm radii R_A, R_B, cm.
         frames_per_step: frames handled at once (bounds the (T, K, L) temporaries).
+        return_frames: also return each pair's frame index in its clip, (n_pairs,) int64.
 
     Returns:
         ``a``, ``b``: (n_pairs,) normalised distances ``‖d_A‖ / R_A`` and ``‖d̂_B‖ / R_B`` of every
-        contact pair (``‖d_A‖ < 2 R_A``) over all clips and frames.
+        contact pair (``‖d_A‖ < 2 R_A``) over all clips and frames (and, with ``return_frames``, the
+        pairs' frames).
     """
     src_pos = torch.as_tensor(src_pos, dtype=torch.float32)
     tgt_pos = torch.as_tensor(tgt_pos, dtype=torch.float32, device=src_pos.device)
@@ -73,6 +76,7 @@ def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, vali
     valid = valid.expand(N, T, S)
     not_self = obs[:, None] != tar[None, :]  # (K, L)
     a_all, b_all = [src.new_zeros(0)], [src.new_zeros(0)]
+    f_all = [torch.zeros(0, dtype=torch.int64, device=dev)]
     for s in range(0, T, frames_per_step):
         sl = slice(s, s + frames_per_step)
         dA = torch.cdist(src[:, sl, obs], src[:, sl, tar]) / radius_src  # (N, t, K, L)
@@ -82,6 +86,10 @@ def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, vali
         contact = ok & (dA < 2.0)
         a_all.append(dA[contact])
         b_all.append(dB[contact])
+        if return_frames:
+            f_all.append(contact.nonzero()[:, 1] + s)
+    if return_frames:
+        return torch.cat(a_all), torch.cat(b_all), torch.cat(f_all)
     return torch.cat(a_all), torch.cat(b_all)
 
 
@@ -116,6 +124,18 @@ def kept_contact_share(src_pos, tgt_pos, observers, targets, valid_src=None, val
     if n == 0:
         return a.new_ones(()), 0
     return ((b - a).abs() <= tolerance).float().mean(), n
+
+
+def kept_contacts_per_frame(src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
+                            radius_src: float = 1.0, radius_tgt: float = 1.0,
+                            tolerance: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """(T,) kept and (T,) all source contact pairs per frame (summed over clips): the counts behind
+    :func:`kept_contact_share` (arguments as there)."""
+    a, b, frame = contact_distances(src_pos, tgt_pos, observers, targets, valid_src, valid_tgt, radius_src,
+                                    radius_tgt, return_frames=True)
+    T = torch.as_tensor(src_pos).shape[-3]
+    kept = (b - a).abs() <= tolerance
+    return torch.bincount(frame[kept], minlength=T), torch.bincount(frame, minlength=T)
 
 
 @METRICS.register("contact_error")
