@@ -21,6 +21,10 @@ from .nets.retargeter import retarget_root
 from .rotations import matrix_to_6d, rotation_6d_to_matrix
 
 
+#: Weights of the bundled model (``meshret fit recipe=pretrained``, weights and recipe only).
+PRETRAINED_WEIGHTS = Path(__file__).resolve().parent / "weights" / "pretrained.pt"
+
+
 def load_checkpoint(path) -> dict:
     """Read a meshret checkpoint (plain containers); fail clearly on anything else."""
     from .task import CHECKPOINT_FORMAT
@@ -73,6 +77,14 @@ class Retargeter:
         except RuntimeError as exc:
             raise CheckpointError(f"{path}: weights do not fit the recipe's network ({str(exc).splitlines()[0]})") from exc
         return cls(task, **kwargs)
+
+    @classmethod
+    def pretrained(cls, **kwargs) -> "Retargeter":
+        """The network bundled with the package (recipe ``pretrained``, see :data:`PRETRAINED_WEIGHTS`)."""
+        if not PRETRAINED_WEIGHTS.exists():
+            raise CheckpointError(f"{PRETRAINED_WEIGHTS}: this install has no bundled weights; pass --ckpt CKPT "
+                                  f"(a meshret fit checkpoint) or --ckpt none")
+        return cls.from_checkpoint(PRETRAINED_WEIGHTS, **kwargs)
 
     @classmethod
     def copy(cls, **kwargs) -> "Retargeter":

@@ -71,6 +71,8 @@ class MeshRetTask(L.LightningModule):
 
     def configure_losses(self) -> None:
         self.losses = LossSet(self.recipe["losses"])
+        #: D̂_B is computed only when some loss reads it (the light recipe's losses do not)
+        self.needs_field_pred = "field_pred" in self.losses.keys
 
     def configure_metrics(self) -> None:
         hands = torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]])
@@ -100,10 +102,29 @@ class MeshRetTask(L.LightningModule):
                                        height=src["height"])
         if hasattr(self.field, "clean_source"):
             field_src = self.field.clean_source(field_src, posed_src, src["arm_radius"])
+        extra = self.copy_pose_inputs(q_src, R_src, root_src, src, tgt, posed_src, selection) \
+            if getattr(self.net, "reads_copy_pose", False) else {}
         out = self.net(q_src, root_src, field_src, src["sensors"], src["sensor_valid"], tgt["sensors"],
                        tgt["sensor_valid"], self.coords, self.parts, src["height"], tgt["height"], src["hip_height"],
-                       tgt["hip_height"])
+                       tgt["hip_height"], **extra)
         return out, posed_src, selection, field_src
+
+    def copy_pose_inputs(self, q_src, R_src, root_src, src: dict, tgt: dict, posed_src, selection) -> dict:
+        """What a network that corrects Copy reads (``reads_copy_pose``): Copy's posed target sensors and
+        their field on the source's pairs, both characters' joint positions and the hips' rotation."""
+        from .kinematics import forward_kinematics
+        from .nets.retargeter import retarget_root
+
+        root_copy = retarget_root(root_src, src["hip_height"], tgt["hip_height"])
+        posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_src, root_copy, tgt["offsets"],
+                                  CANONICAL_PARENTS)
+        field_copy = self.field.compute(posed_copy, selection, tgt["sensor_valid"], src["sensor_valid"], self.coords,
+                                        height=tgt["height"])
+        g_src, j_src = forward_kinematics(R_src, root_src, src["offsets"][:, None], CANONICAL_PARENTS)
+        _, j_copy = forward_kinematics(R_src, root_copy, tgt["offsets"][:, None], CANONICAL_PARENTS)
+        return {"posed_src": posed_src, "posed_copy": posed_copy, "field_copy": field_copy, "joints_src": j_src,
+                "joints_copy": j_copy, "hips_rotation": g_src[:, :, 0], "radius_src": src["arm_radius"],
+                "radius_tgt": tgt["arm_radius"]}
 
     def loss_context(self, batch) -> dict:
         dev = batch["q_src"].device
@@ -113,9 +134,16 @@ class MeshRetTask(L.LightningModule):
         posed_pred = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_pred, out["root"], tgt["offsets"],
                                   CANONICAL_PARENTS)
         field_pred = self.field.compute(posed_pred, selection, tgt["sensor_valid"], src["sensor_valid"], self.coords,
-                                        height=tgt["height"])
+                                        height=tgt["height"]) if self.needs_field_pred else None
+        from .kinematics import forward_kinematics
+
+        R_src = rotation_6d_to_matrix(batch["q_src"])
+        _, joints_src = forward_kinematics(R_src, batch["root_src"], src["offsets"][:, None], CANONICAL_PARENTS)
+        _, joints_pred = forward_kinematics(R_pred, out["root"], tgt["offsets"][:, None], CANONICAL_PARENTS)
         return {"q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
+                "joints_src": joints_src, "joints_pred": joints_pred,
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
+                "sensor_coords": self.coords,
                 "disc_fake_logits": self.disc(out["q"])}
 
     # -- training -------------------------------------------------------------------------------------

@@ -99,6 +99,9 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     dm.setup("fit")
     task = MeshRetTask(recipe, bank=dm.bank)
     t = dict(recipe.get("trainer", {}))
+    # the datamodule's EpochWindowSampler shards the windows itself (and validation runs whole on
+    # every rank); Lightning's sampler wrapper would shard them a second time
+    t.setdefault("use_distributed_sampler", False)
     ck = dict(recipe.get("checkpoint", {}))
     callbacks = [ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=bool(ck.get("save_last", True)),
                                  every_n_train_steps=int(ck.get("every_n_train_steps", 0)) or None, save_top_k=-1

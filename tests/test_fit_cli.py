@@ -28,6 +28,8 @@ def run_cli(args, env_root, tmp_path, check=True, timeout=600):
 
 def tiny(recipe, run_dir, extra=()):
     data = list(TINY_DATA)
+    if recipe == "pretrained":  # its dataset combines real folders: the tiny procedural one replaces it
+        data = ["data.dataset.type=procedural"] + [("+" + x) if x.startswith("data.dataset.") else x for x in data]
     if recipe == "mixamo":
         data = [f"data.dataset.root={SHARED_DATA / 'mixamo'}", "+data.dataset.max_frames=60",
                 "+data.dataset.characters=[Mousey,Sporty_Granny,Mutant,Goblin_D_Shareyko]",

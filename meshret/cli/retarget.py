@@ -1,4 +1,4 @@
-"""``meshret retarget --ckpt CKPT --motion CLIP --source A --target B --out OUT [--refine N]``."""
+"""``meshret retarget [--ckpt CKPT|pretrained|none] --motion CLIP --source A --target B --out OUT [--refine N]``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ DEFAULT_REFINE_STEPS = 400
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--ckpt", required=True, help="a checkpoint from meshret fit, or 'none' for optimisation only")
+    p.add_argument("--ckpt", default="pretrained",
+                   help="a checkpoint from meshret fit; 'pretrained' (default) for the bundled network; 'none' for "
+                        "Copy plus optimisation only")
     p.add_argument("--motion", required=True, help="the source clip (.bvh, .glb/.gltf, .fbx)")
     p.add_argument("--source", help="the source character (default: the motion file's own mesh, when it has one)")
     p.add_argument("--target", required=True, help="the target character (.npz, .glb/.gltf, .fbx)")
@@ -42,7 +44,7 @@ def run(args) -> int:
         retargeter = Retargeter.copy()
         refine = DEFAULT_REFINE_STEPS if args.refine is None else args.refine
     else:
-        retargeter = Retargeter.from_checkpoint(args.ckpt)
+        retargeter = Retargeter.pretrained() if args.ckpt == "pretrained" else Retargeter.from_checkpoint(args.ckpt)
         refine = args.refine or 0
     t0 = time.time()
     out = retargeter.retarget(motion, source, target, refine=refine, progress=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from ..registry import DATASETS
 from .bank import CharacterBank
@@ -41,26 +41,66 @@ def _item(lib, names, clip, start: int, T: int, src: int, tgt: int) -> dict:
 
 
 class TrainWindows(Dataset):
-    """Random windows; ``length`` items per epoch (sampling with replacement)."""
+    """Random windows; ``length`` items per epoch (sampling with replacement).
+
+    Item ``k`` is window ``k % length`` of epoch ``k // length``: the epoch travels in the index (from
+    :class:`EpochWindowSampler`), so each epoch draws new windows, a resumed run draws the same ones as
+    an uninterrupted run, and DataLoader workers need no shared state.
+    """
 
     def __init__(self, library: MotionLibrary, clips: list[int], targets: list[str], names: list[str], window: int,
                  p_same: float, length: int, seed: int):
         self.lib, self.clips, self.window, self.p_same, self.length, self.seed = library, clips, window, p_same, length, seed
         self.names = names
         self.targets = [names.index(t) for t in targets]
-        self.epoch = 0
 
     def __len__(self):
         return self.length
 
-    def __getitem__(self, i):
-        rng = np.random.default_rng([self.seed, self.epoch, i])
+    def __getitem__(self, k):
+        epoch, i = divmod(int(k), self.length)
+        rng = np.random.default_rng([self.seed, epoch, i])
         clip = self.lib.clips[self.clips[rng.integers(len(self.clips))]]
         start = int(rng.integers(0, max(1, clip.num_frames - self.window + 1)))
         src = self.names.index(clip.character)
         others = [t for t in self.targets if t != src]
         tgt = src if (rng.random() < self.p_same or not others) else int(others[rng.integers(len(others))])
         return _item(self.lib, self.names, clip, start, self.window, src, tgt)
+
+
+class EpochWindowSampler(Sampler[int]):
+    """Indices ``epoch · length + i`` of this process's share of an epoch's ``length`` windows.
+
+    Lightning calls :meth:`set_epoch` before every training epoch (also after a resume, with the
+    restored epoch). Under a distributed strategy rank ``r`` of ``w`` takes ``i = r, r + w, ...``, so
+    the ranks see different windows and together the same ones a single process sees; ``rank`` and
+    ``world`` default to the initialised process group's.
+    """
+
+    def __init__(self, length: int, rank: int | None = None, world: int | None = None):
+        self.length, self.epoch = int(length), 0
+        self._rank, self._world = rank, world
+
+    def _shard(self) -> tuple[int, int]:
+        import torch.distributed as dist
+
+        if self._rank is not None:
+            return self._rank, self._world or 1
+        if dist.is_available() and dist.is_initialized():
+            return dist.get_rank(), dist.get_world_size()
+        return 0, 1
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __iter__(self):
+        rank, world = self._shard()
+        base = self.epoch * self.length
+        return iter(range(base + rank, base + self.length, world))
+
+    def __len__(self):
+        rank, world = self._shard()
+        return len(range(rank, self.length, world))
 
 
 class EvalWindows(Dataset):
@@ -153,16 +193,17 @@ class RetargetDataModule(L.LightningDataModule):
                                                                  self.window, self.seed), names, self.window)
                          for s in SPLITS}
 
-    def _loader(self, ds, shuffle):
-        return DataLoader(ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+    def _loader(self, ds, sampler=None):
+        return DataLoader(ds, batch_size=self.batch_size, sampler=sampler, num_workers=self.num_workers,
                           persistent_workers=self.num_workers > 0, collate_fn=collate)
 
     def train_dataloader(self):
-        self.train_set.epoch += 1
-        return self._loader(self.train_set, False)
+        return self._loader(self.train_set, EpochWindowSampler(len(self.train_set)))
 
     def val_dataloader(self):
-        return [self._loader(ds, False) for s, ds in self.val_sets.items() if len(ds)]
+        """Every process evaluates every item (the sets are small): validation metrics of a distributed
+        run equal a single process's on the same items."""
+        return [self._loader(ds) for s, ds in self.val_sets.items() if len(ds)]
 
     def val_split_names(self) -> list[str]:
         return [s for s, ds in self.val_sets.items() if len(ds)]

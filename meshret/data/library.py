@@ -123,3 +123,70 @@ def mixamo_folder(root: str, characters: list[str] | None = None, fps: float = 3
                     m = m.slice(0, max_frames)
                 clips.append(ClipRecord(performer.name, f.stem, m.rotations, m.root, fps, None, str(f)))
     return MotionLibrary(chars, clips, name=f"mixamo_folder:{root_p.name}", paired=False)
+
+
+@DATASETS.register("bvh_clips")
+def bvh_clips(root: str, performers: list[str], characters: dict[str, Character], fps: float = 30.0,
+              pattern: str = "*.bvh", max_clips: int | None = None, max_frames: int | None = None,
+              seed: int = 0) -> MotionLibrary:
+    """Unpaired real clips without a mesh of their own (e.g. the Bandai or CMU BVH), each assigned to a
+    performer drawn (seeded) from ``performers``, characters of the datasets listed before it in a
+    ``combined`` node.
+
+    A clip is put on its performer the way Copy would: its local rotations re-expressed against the
+    performer's bind pose (:func:`meshret.io.rest_align.align_to_character`) and its root trajectory
+    scaled by the performer's rest hip height over the clip's median hip height, so the feet stay on the
+    ground. The clip's own interpenetration on that body is kept, as a real noisy source.
+    """
+    import numpy as np
+
+    from ..io import load_motion
+    from ..io.rest_align import align_to_character
+
+    missing = [p for p in performers if p not in characters]
+    if missing:
+        raise FileFormatError(Path(root), f"bvh_clips performers {missing} are not characters of the datasets "
+                                          f"listed before it ({sorted(characters)})")
+    files = sorted(Path(root).glob(pattern))
+    if not files:
+        raise FileFormatError(Path(root), f"no clips matching {pattern!r}")
+    rng = np.random.default_rng(seed)
+    if max_clips:
+        files = [files[i] for i in sorted(rng.choice(len(files), size=min(max_clips, len(files)), replace=False))]
+    clips = []
+    for f in files:
+        name = performers[int(rng.integers(len(performers)))]
+        perf = characters[name]
+        m = align_to_character(load_motion(f), perf).resample(fps)
+        if max_frames:
+            m = m.slice(0, max_frames)
+        rest_hip = float(perf.rest_joints[0, 1] - perf.rest_joints[:, 1].min())
+        root = m.root * (rest_hip / float(m.root[:, 1].median().clamp(min=1.0)))
+        clips.append(ClipRecord(name, f.stem, m.rotations, root, fps, None, str(f)))
+    return MotionLibrary({}, clips, name=f"bvh_clips:{Path(root).name}", paired=False)
+
+
+@DATASETS.register("combined")
+def combined(parts: list) -> MotionLibrary:
+    """Several datasets as one library: characters and clips of every part, in order.
+
+    Names must be unique across parts. A ``bvh_clips`` part takes its performers from the characters of
+    the parts before it. Ground truth exists only within a paired part (procedural data); across parts
+    there is none, so the library is unpaired unless every part is.
+    """
+    from ..errors import ConfigError
+
+    characters: dict[str, Character] = {}
+    clips: list[ClipRecord] = []
+    paired = True
+    for i, node in enumerate(parts):
+        node = dict(node)
+        extra = {"characters": dict(characters)} if node.get("type") == "bvh_clips" else {}
+        lib = DATASETS.build(node, path=f"data.dataset.parts[{i}]", **extra)
+        clash = sorted(set(lib.characters) & set(characters))
+        if clash:
+            raise ConfigError(f"data.dataset.parts[{i}]: characters {clash} already come from an earlier part")
+        characters.update(lib.characters)
+        clips.extend(lib.clips)
+        paired = paired and lib.paired
+    return MotionLibrary(characters, clips, name="combined", paired=paired)

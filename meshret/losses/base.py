@@ -50,7 +50,8 @@ class LossSet(nn.Module):
     """Losses built from a recipe ``{name: {type: ..., weight: ..., **kwargs}}``.
 
     ``type`` defaults to the entry's name, and a bare number is a weight: ``{rec: 1, dmi: 5}``
-    works. ``forward(ctx)`` returns ``(total, logs)``; ``logs`` holds, detached, ``name`` (the
+    works. A weight of 0 turns an inherited loss off (it is not built, so its context keys are not
+    needed). ``forward(ctx)`` returns ``(total, logs)``; ``logs`` holds, detached, ``name`` (the
     unweighted value), ``name/weighted`` and ``total``.
     """
 
@@ -66,9 +67,13 @@ class LossSet(nn.Module):
             elif isinstance(node, str):
                 node = {"type": node}
             node = {"type": name, **dict(node)}
+            if float(node.get("weight", 1.0)) == 0.0:
+                continue
             loss = LOSSES.build(node, path=f"losses.{name}")
             loss.name = name
             losses[name] = loss
+        if not losses:
+            raise ConfigError("losses: every loss has weight 0; at least one must train the network")
         self.losses = nn.ModuleDict(losses)
 
     @property

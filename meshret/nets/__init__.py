@@ -1,7 +1,8 @@
 """Networks of MeshRet: PointNet encoders, motion encoder, retargeting transformer, discriminator.
 
 Registered names: ENCODERS ``geometry_pointnet``, ``dmi_pointnet``, ``motion_mlp``,
-``meshret_transformer``, ``meshret`` (the whole :class:`MeshRetNet`); DISCRIMINATORS
+``meshret_transformer``, ``meshret`` (the whole :class:`MeshRetNet`), ``dmi_light`` and ``meshret_light`` (the CPU network of
+:mod:`meshret.nets.light`); DISCRIMINATORS
 ``temporal_conv``.
 """
 
@@ -12,7 +13,8 @@ from .motion_encoder import MotionEncoder  # noqa: F401
 from .transformer import RetargetTransformer, alignment_mask  # noqa: F401
 from .discriminator import TemporalConvDiscriminator  # noqa: F401
 from .retargeter import MeshRetNet, retarget_root  # noqa: F401
+from .light import LightPairEncoder, LightRetargeterNet  # noqa: F401
 
 __all__ = ["PointNet", "SemanticEmbedding", "masked_max", "sinusoidal_encoding", "GeometryEncoder", "DMIEncoder",
            "DMI_GROUPS", "MotionEncoder", "RetargetTransformer", "alignment_mask", "TemporalConvDiscriminator",
-           "MeshRetNet", "retarget_root"]
+           "MeshRetNet", "retarget_root", "LightPairEncoder", "LightRetargeterNet"]

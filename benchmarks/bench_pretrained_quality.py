@@ -1,0 +1,149 @@
+"""Issue 14's acceptance: the shipped network alone (no refine) against Copy on held-out real pairs.
+
+Sources are the held-out clips performed by the Mixamo performers (Mousey, Sporty_Granny) in
+``../shared/data/mixamo``; targets the held-out characters. Whole clips at 30 fps. Per pair and row
+(Copy, model): penetration (% of arm vertices inside the body), contact error (appendix B), kept
+contacts (share of the source's hand contacts kept), jitter, hand-direction cosine (hand-to-head and
+hand-to-other-hand directions, source vs output) and the hips/spine deviation from Copy (degrees, the
+largest over frames). A pair passes when: penetration <= 0.75x Copy, contact error <= 0.7x Copy, kept
+contacts >= Copy, jitter <= 1.05x Copy, hand cosine >= Copy - 0.01, torso deviation <= 10 deg.
+
+    python benchmarks/bench_pretrained_quality.py [--ckpt CKPT] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("MESHRET_SHARED_DATA", ROOT.parent / "shared" / "data"))
+TORSO = ("Hips", "Spine", "Spine1", "Spine2")
+
+
+def hand_direction_cosine(joints_src: torch.Tensor, joints_out: torch.Tensor) -> float:
+    """Mean cosine of the hand-to-head and hand-to-other-hand directions, (T, 22, 3) each."""
+    from meshret.skeleton import JOINT_INDEX as J
+
+    def vecs(p):
+        lh, rh, head = p[:, J["LeftHand"]], p[:, J["RightHand"]], p[:, J["Head"]]
+        return torch.stack([head - lh, head - rh, rh - lh], 1)
+
+    a, b = vecs(joints_src), vecs(joints_out)
+    cos = (a * b).sum(-1) / (a.norm(dim=-1) * b.norm(dim=-1)).clamp(min=1e-6)
+    return float(cos.mean())
+
+
+def torso_deviation(character, motion, copy) -> float:
+    """Largest angle (degrees) over frames and torso joints between the output's and Copy's global rotations."""
+    from meshret.kinematics import forward_kinematics
+    from meshret.rotations import rotation_6d_to_matrix
+    from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+
+    off = character.skeleton.offsets
+    ga, _ = forward_kinematics(rotation_6d_to_matrix(motion.rotations), motion.root, off, CANONICAL_PARENTS)
+    gb, _ = forward_kinematics(rotation_6d_to_matrix(copy.rotations), copy.root, off, CANONICAL_PARENTS)
+    idx = [JOINT_INDEX[j] for j in TORSO]
+    rel = ga[:, idx].transpose(-1, -2) @ gb[:, idx]
+    cos = ((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)
+    return float(torch.rad2deg(torch.acos(cos)).max())
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ckpt", default="pretrained", help="checkpoint, or 'pretrained' for the bundled weights")
+    p.add_argument("--targets", nargs="+", default=["Mutant", "Goblin_D_Shareyko"])
+    p.add_argument("--clips", nargs="+", default=["Angry", "Gangnam Style", "Salsa Dancing"])
+    p.add_argument("--performers", nargs="+", default=["Mousey", "Sporty_Granny"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--max-frames", type=int, default=0, help="cut clips (30 fps frames; 0: whole clips)")
+    p.add_argument("--json", help="write the rows here")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    mix = SHARED / "mixamo"
+    if not mix.is_dir():
+        print(f"needs {mix}", file=sys.stderr)
+        return 2
+    import meshret
+    from meshret.evaluate import MetricGeometry, _pose
+    from meshret.io.rest_align import align_to_character
+    from meshret.metrics import kept_contact_share
+    from meshret.retarget import Retargeter
+
+    model = Retargeter.pretrained() if args.ckpt == "pretrained" else Retargeter.from_checkpoint(args.ckpt)
+    copy = Retargeter.copy()
+    geometry = MetricGeometry("paper")
+    chars = {}
+
+    def character(name):
+        if name not in chars:
+            chars[name] = meshret.load_character(mix / "characters" / f"{name}.npz")
+        return chars[name]
+
+    rows = []
+    for perf in args.performers:
+        for clip in args.clips:
+            f = mix / "motions" / perf / f"{clip}.bvh"
+            if not f.exists():
+                continue
+            src = character(perf)
+            m = align_to_character(meshret.load_motion(f), src).resample(30.0)
+            if args.max_frames:
+                m = m.slice(0, args.max_frames)
+            src_posed = _pose(src, m, geometry, 2)
+            for tname in args.targets:
+                tgt = character(tname)
+                out = {}
+                t0 = time.perf_counter()
+                out["Copy"] = copy.retarget(m, src, tgt)
+                t1 = time.perf_counter()
+                out["model"] = model.retarget(m, src, tgt)
+                t2 = time.perf_counter()
+                row = {"performer": perf, "clip": clip, "target": tname, "frames": m.num_frames,
+                       "model_s": t2 - t1}
+                for name, motion in out.items():
+                    posed = _pose(tgt, motion, geometry, 2)
+                    from meshret.metrics import contact_error
+
+                    err, n = contact_error(src_posed.sensors, posed.sensors, geometry.hand_sensors,
+                                           geometry.body_sensors, src_posed.valid, posed.valid,
+                                           float(src.arm_radius), float(tgt.arm_radius))
+                    kept = kept_contact_share(src_posed.sensors, posed.sensors, geometry.hand_sensors,
+                                              geometry.body_sensors, src_posed.valid, posed.valid,
+                                              float(src.arm_radius), float(tgt.arm_radius))
+                    row[name] = {"penetration": 100 * float(posed.penetration.mean()), "contact_error": float(err),
+                                 "kept": float(kept), "jitter": posed.jitter_sum / max(posed.jitter_n, 1),
+                                 "hand_cos": hand_direction_cosine(src_posed.joints, posed.joints),
+                                 "torso_deg": torso_deviation(tgt, motion, out["Copy"])}
+                c, o = row["Copy"], row["model"]
+                checks = {"penetration": o["penetration"] <= 0.75 * c["penetration"],
+                          "contact_error": o["contact_error"] <= 0.7 * c["contact_error"],
+                          "kept": o["kept"] >= c["kept"], "jitter": o["jitter"] <= 1.05 * c["jitter"],
+                          "hand_cos": o["hand_cos"] >= c["hand_cos"] - 0.01, "torso": o["torso_deg"] <= 10.0}
+                row["pass"] = checks
+                rows.append(row)
+                print(f"{perf:>13} {clip:>14} -> {tname:<18} pen {c['penetration']:5.1f} -> {o['penetration']:5.1f} %"
+                      f" ({o['penetration'] / max(c['penetration'], 1e-9):.2f}x)  cerr {c['contact_error']:.3f} -> "
+                      f"{o['contact_error']:.3f} ({o['contact_error'] / max(c['contact_error'], 1e-9):.2f}x)  kept "
+                      f"{c['kept']:.2f} -> {o['kept']:.2f}  jit {o['jitter'] / max(c['jitter'], 1e-9):.2f}x  cos "
+                      f"{c['hand_cos']:.3f} -> {o['hand_cos']:.3f}  torso {o['torso_deg']:.1f} deg  "
+                      f"{m.num_frames / row['model_s']:.0f} fr/s  {'PASS' if all(checks.values()) else 'fail: ' + ','.join(k for k, v in checks.items() if not v)}",
+                      flush=True)
+    if rows:
+        med = lambda key, r: sorted(x["model"][key] / max(x["Copy"][key], 1e-9) for x in rows)[len(rows) // 2]  # noqa: E731
+        print(f"median ratios model/Copy: penetration {med('penetration', rows):.2f}x, contact error "
+              f"{med('contact_error', rows):.2f}x, jitter {med('jitter', rows):.2f}x; pairs passing all: "
+              f"{sum(all(r['pass'].values()) for r in rows)}/{len(rows)}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

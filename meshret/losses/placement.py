@@ -1,0 +1,113 @@
+"""Losses that hold what a viewer sees: kept hand contacts, hand placement, smooth corrections.
+
+They train a network to do in one pass what test-time refinement does (:mod:`meshret.refine`): the
+penetration term (:mod:`meshret.losses.penetration`) pushes the arms out of the body, these keep the
+motion's meaning while it does.
+
+* ``contact``: the appendix-B contact error made a loss. Hand-sensor/body-sensor pairs closer than
+  ``reach`` arm radii in the source must not move apart on the target, each side's distance over its
+  own arm radius: ``mean(relu(d̂/r_B − d/r_A)²)`` over the source's contact pairs.
+* ``hand_placement``: ``1 − cos`` between the source's and the target's hand-to-head, hand-to-chest and
+  hand-to-other-hand directions (the posture check of the benchmarks).
+* ``smooth``: the squared second difference over time of the correction ``Q̂_B − Q_A`` (6D), so the
+  correction adds no jitter to the source's own motion.
+
+ctx keys are listed per loss; ``sensor_coords`` (S, 3) and ``sensor_parts`` (S,) come from the task.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..registry import LOSSES
+from ..sensors.bones import BONE_INDEX
+from ..skeleton import JOINT_INDEX, PART_INDEX
+from .base import Loss
+
+HAND_BONES = (BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"])
+ARM_PART_LABELS = (PART_INDEX["left_arm"], PART_INDEX["right_arm"])
+
+
+def hand_and_body_sensors(coords: torch.Tensor, parts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(S, 3), (S,) -> indices of the hand sensors and of the body (not arm) sensors."""
+    hand = torch.isin(coords[:, 0].round().long(), torch.tensor(HAND_BONES, device=coords.device))
+    arm = torch.isin(parts.long(), torch.tensor(ARM_PART_LABELS, device=parts.device))
+    return hand.nonzero()[:, 0], (~arm).nonzero()[:, 0]
+
+
+@LOSSES.register("contact")
+class ContactKeepLoss(Loss):
+    """Source hand contacts kept on the target (appendix B's contact error as a loss).
+
+    ctx keys: ``posed_src``, ``posed_pred`` (B, T, S, 4, 3), ``src``, ``tgt`` (``sensor_valid`` (B, S),
+    ``arm_radius`` (B,)), ``sensor_coords``, ``sensor_parts``.
+
+    Args:
+        reach: a pair is a contact when the source distance is below ``reach`` arm radii (2: the arm's
+            diameter, as the metric).
+    """
+
+    keys = ("posed_src", "posed_pred", "src", "tgt", "sensor_coords", "sensor_parts")
+
+    def __init__(self, weight: float = 1.0, reach: float = 2.0):
+        super().__init__(weight)
+        self.reach = float(reach)
+
+    def forward(self, ctx):
+        hand, body = hand_and_body_sensors(self.get(ctx, "sensor_coords"), self.get(ctx, "sensor_parts"))
+        ps, pt = self.get(ctx, "posed_src"), self.get(ctx, "posed_pred")
+        src, tgt = self.get(ctx, "src"), self.get(ctx, "tgt")
+        rs, rt = src["arm_radius"].reshape(-1, 1, 1, 1), tgt["arm_radius"].reshape(-1, 1, 1, 1)
+        d_src = torch.cdist(ps[:, :, hand, 0], ps[:, :, body, 0]) / rs  # (B, T, H, Bd)
+        d_tgt = torch.cdist(pt[:, :, hand, 0], pt[:, :, body, 0]) / rt
+        ok = (src["sensor_valid"][:, hand, None] & src["sensor_valid"][:, None, body]
+              & tgt["sensor_valid"][:, hand, None] & tgt["sensor_valid"][:, None, body])[:, None]
+        contact = (d_src < self.reach) & ok
+        gap = torch.relu(d_tgt - d_src.detach()).pow(2)
+        return (gap * contact).sum() / contact.sum().clamp(min=1)
+
+
+def placement_vectors(joints: torch.Tensor) -> torch.Tensor:
+    """(B, T, 22, 3) joint positions -> (B, T, 6, 3): each hand to the head, the chest and the other hand."""
+    j = JOINT_INDEX
+    out = []
+    for hand, other in (("LeftHand", "RightHand"), ("RightHand", "LeftHand")):
+        h = joints[:, :, j[hand]]
+        out += [joints[:, :, j["Head"]] - h, joints[:, :, j["Spine2"]] - h, joints[:, :, j[other]] - h]
+    return torch.stack(out, dim=2)
+
+
+def placement_cosine(joints_a: torch.Tensor, joints_b: torch.Tensor, eps: float = 1e-3) -> torch.Tensor:
+    """(B, T, 22, 3) twice -> (B, T, 6) cosines between the two poses' hand placement directions."""
+    va, vb = placement_vectors(joints_a), placement_vectors(joints_b)
+    return (va * vb).sum(-1) / (va.norm(dim=-1).clamp(min=eps) * vb.norm(dim=-1).clamp(min=eps))
+
+
+@LOSSES.register("hand_placement")
+class HandPlacementLoss(Loss):
+    """``mean(1 − cos)`` of the hand-to-head, hand-to-chest and hand-to-other-hand directions.
+
+    ctx keys: ``joints_src``, ``joints_pred`` (B, T, 22, 3) global joint positions, cm.
+    """
+
+    keys = ("joints_src", "joints_pred")
+
+    def forward(self, ctx):
+        return (1.0 - placement_cosine(self.get(ctx, "joints_src"), self.get(ctx, "joints_pred"))).mean()
+
+
+@LOSSES.register("smooth")
+class CorrectionSmoothnessLoss(Loss):
+    """Mean squared second difference over frames of ``Q̂_B − Q_A`` (6D, summed over the 6 entries).
+
+    ctx keys: ``q_pred``, ``q_src`` (B, T, 22, 6). Zero for windows shorter than 3 frames.
+    """
+
+    keys = ("q_pred", "q_src")
+
+    def forward(self, ctx):
+        delta = self.get(ctx, "q_pred") - self.get(ctx, "q_src")
+        if delta.shape[1] < 3:
+            return delta.sum() * 0.0
+        acc = delta[:, 2:] - 2 * delta[:, 1:-1] + delta[:, :-2]
+        return acc.pow(2).sum(-1).mean()

@@ -1,0 +1,46 @@
+_base_: meshret
+description: >-
+  The bundled CPU model (meshret_light). The paper's network trained on this CPU stays at Copy: its
+  cosine DMI loss is already about -0.97 at Copy, and the zero-initialised head never leaves the
+  reconstruction optimum. This recipe trains a light network that reads the Copy pose's own field
+  beside the source's and corrects the eight arm joints only, on the terms that make --refine work
+  (push-out, kept contacts, hand placement, smooth corrections), so one pass does what the optimiser
+  does in minutes. Real characters and clips from ../shared/data (Mixamo, Bandai as unpaired sources)
+  with the procedural bodies; Mutant and Goblin_D_Shareyko and three Mixamo clips held out.
+seed: 0
+data:
+  dataset:
+    type: combined
+    parts:
+      - {type: procedural, n_characters: 24, variations: 2, seed: 0, workers: null}
+      - type: mixamo_folder
+        root: ${oc.env:MESHRET_SHARED_DATA,../shared/data}/mixamo
+      - type: bvh_clips
+        root: ${oc.env:MESHRET_SHARED_DATA,../shared/data}/bvh/bandai/dataset-1
+        performers: [AJ, Big_Vegas, Castle_Guard, Man, Mousey, Peasant_Man, Sporty_Granny, Warrok_W_Kurniawan]
+  split:
+    unseen_characters: [Mutant, Goblin_D_Shareyko, proc_020_cartoon, proc_021_slim, proc_022_tall, proc_023_heavy]
+    unseen_motions: [Angry, Gangnam Style, Salsa Dancing, arms_crossed_01, hand_on_chest_01, clap_01, scratch_head_01]
+    seed: 0
+  window: 30
+  batch_size: 32
+  p_same: 0.2
+  epoch_length: 3200
+  val_per_split: 32
+layout: {type: paper}
+field: {type: dmi, L: 4, proximal_ratio: 0.75, groups: {left_arm: [right_arm, head, torso], right_arm: [left_arm, head, torso]}}
+model: {type: meshret_light, d_model: 64, layers: 2, heads: 4, ff: 128, widths: [16, 32, 64], dropout: 0.0}
+discriminator: {type: temporal_conv, channels: 16, layers: 1}
+losses:
+  rec: {type: rec, weight: 0.5}
+  dmi: {type: dmi, weight: 0.0}
+  adv: {type: adv, weight: 0.0}
+  ef: {type: ef, weight: 0.0}
+  penetration: {type: penetration, weight: 60.0, margin: 0.5}
+  contact: {type: contact, weight: 1.0}
+  hand_placement: {type: hand_placement, weight: 5.0}
+  smooth: {type: smooth, weight: 50.0}
+optim: {lr: 1.0e-3, disc_lr: 1.0e-4, grad_clip: 1.0}
+trainer: {max_epochs: 30, log_every_n_steps: 10}
+checkpoint: {every_n_train_steps: 50, save_last: true}
+threads: 2
