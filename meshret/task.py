@@ -141,7 +141,7 @@ class MeshRetTask(L.LightningModule):
         _, joints_src = forward_kinematics(R_src, batch["root_src"], src["offsets"][:, None], CANONICAL_PARENTS)
         _, joints_pred = forward_kinematics(R_pred, out["root"], tgt["offsets"][:, None], CANONICAL_PARENTS)
         return {"q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
-                "joints_src": joints_src, "joints_pred": joints_pred,
+                "joints_src": joints_src, "joints_pred": joints_pred, "batch": batch,
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
                 "sensor_coords": self.coords,
                 "disc_fake_logits": self.disc(out["q"])}

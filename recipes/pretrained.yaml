@@ -19,7 +19,7 @@ data:
         root: ${oc.env:MESHRET_SHARED_DATA,../shared/data}/bvh/bandai/dataset-1
         performers: [AJ, Big_Vegas, Castle_Guard, Man, Mousey, Peasant_Man, Sporty_Granny, Warrok_W_Kurniawan]
   split:
-    unseen_characters: [Mutant, Goblin_D_Shareyko, proc_020_cartoon, proc_021_slim, proc_022_tall, proc_023_heavy]
+    unseen_characters: [Mutant, Goblin_D_Shareyko, proc_020_random, proc_021_random, proc_022_random, proc_023_random]
     unseen_motions: [Angry, Gangnam Style, Salsa Dancing, arms_crossed_01, hand_on_chest_01, clap_01, scratch_head_01]
     seed: 0
   window: 30
@@ -40,6 +40,7 @@ losses:
   contact: {type: contact, weight: 1.0}
   hand_placement: {type: hand_placement, weight: 5.0}
   smooth: {type: smooth, weight: 50.0}
+  ground_truth: {type: ground_truth, weight: 20.0}
 optim: {lr: 1.0e-3, disc_lr: 1.0e-4, grad_clip: 1.0}
 trainer: {max_epochs: 30, log_every_n_steps: 10}
 checkpoint: {every_n_train_steps: 50, save_last: true}

@@ -161,8 +161,8 @@ def bvh_clips(root: str, performers: list[str], characters: dict[str, Character]
         if max_frames:
             m = m.slice(0, max_frames)
         rest_hip = float(perf.rest_joints[0, 1] - perf.rest_joints[:, 1].min())
-        root = m.root * (rest_hip / float(m.root[:, 1].median().clamp(min=1.0)))
-        clips.append(ClipRecord(name, f.stem, m.rotations, root, fps, None, str(f)))
+        trajectory = m.root * (rest_hip / float(m.root[:, 1].median().clamp(min=1.0)))
+        clips.append(ClipRecord(name, f.stem, m.rotations, trajectory, fps, None, str(f)))
     return MotionLibrary({}, clips, name=f"bvh_clips:{Path(root).name}", paired=False)
 
 

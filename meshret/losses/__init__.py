@@ -8,7 +8,7 @@ Context keys read (``ctx`` is a plain dict):
 - ``ef``: ``q_src``, ``q_pred``
 - ``dm``: ``field_src``, ``field_pred`` ({group: field with .values, .validity})
 - ``penetration``: ``posed_pred``, ``sensor_parts``, ``tgt`` (issue 8's term; see :mod:`.penetration`)
-- ``contact``, ``hand_placement``, ``smooth``: kept contacts, hand placement and smooth corrections
+- ``contact``, ``hand_placement``, ``smooth``, ``ground_truth``: kept contacts, hand placement and smooth corrections
   (see :mod:`.placement`)
 """
 
@@ -18,9 +18,10 @@ from .interaction import DistanceMatrixLoss, DMIConsistencyLoss  # noqa: F401
 from .adversarial import AdversarialLoss, discriminator_loss  # noqa: F401
 from .end_effector import EndEffectorLoss, global_rotations, safe_norm  # noqa: F401
 from .penetration import PenetrationLoss, penetration_penalty, proxy_signed_distance  # noqa: F401
-from .placement import ContactKeepLoss, CorrectionSmoothnessLoss, HandPlacementLoss  # noqa: F401
+from .placement import (ContactKeepLoss, CorrectionSmoothnessLoss, GroundTruthJointLoss,  # noqa: F401
+                        HandPlacementLoss)
 
 __all__ = ["PAPER_LOSSES", "Loss", "LossSet", "ReconstructionLoss", "DMIConsistencyLoss", "DistanceMatrixLoss",
            "AdversarialLoss", "discriminator_loss", "EndEffectorLoss", "global_rotations", "safe_norm",
            "PenetrationLoss", "penetration_penalty", "proxy_signed_distance", "ContactKeepLoss",
-           "CorrectionSmoothnessLoss", "HandPlacementLoss"]
+           "CorrectionSmoothnessLoss", "GroundTruthJointLoss", "HandPlacementLoss"]

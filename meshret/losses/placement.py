@@ -9,6 +9,8 @@ motion's meaning while it does.
   own arm radius: ``mean(relu(d̂/r_B − d/r_A)²)`` over the source's contact pairs.
 * ``hand_placement``: ``1 − cos`` between the source's and the target's hand-to-head, hand-to-chest and
   hand-to-other-hand directions (the posture check of the benchmarks).
+* ``ground_truth``: where the batch has a paired ground truth (procedural pairs: the action solved on
+  the target's own mesh), the squared distance of the joints to it over height, as the MSE metric.
 * ``smooth``: the squared second difference over time of the correction ``Q̂_B − Q_A`` (6D), so the
   correction adds no jitter to the source's own motion.
 
@@ -111,3 +113,29 @@ class CorrectionSmoothnessLoss(Loss):
             return delta.sum() * 0.0
         acc = delta[:, 2:] - 2 * delta[:, 1:-1] + delta[:, :-2]
         return acc.pow(2).sum(-1).mean()
+
+
+@LOSSES.register("ground_truth")
+class GroundTruthJointLoss(Loss):
+    """``mean ||p̂ − p_gt||² / h`` over the joints and frames of the items with a ground truth
+    on another character (on the performer itself it is Copy, which ``rec`` already holds).
+
+    ctx keys: ``joints_pred`` (B, T, 22, 3) cm, ``tgt`` (``offsets`` (B, 22, 3), ``height`` (B,)), ``batch``
+    (``q_gt`` (B, T, 22, 6), ``root_gt`` (B, T, 3), ``has_gt`` (B,) bool). Zero when no item has one.
+    """
+
+    keys = ("joints_pred", "tgt", "batch")
+
+    def forward(self, ctx):
+        from ..kinematics import forward_kinematics
+        from ..rotations import rotation_6d_to_matrix
+        from ..skeleton import CANONICAL_PARENTS
+
+        batch, tgt, pred = self.get(ctx, "batch"), self.get(ctx, "tgt"), self.get(ctx, "joints_pred")
+        gt = batch["has_gt"].bool() & (batch["src"] != batch["tgt"])  # a same-character item's is Copy itself
+        if not gt.any():
+            return pred.sum() * 0.0
+        _, p_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"][gt]), batch["root_gt"][gt],
+                                     tgt["offsets"][gt][:, None], CANONICAL_PARENTS)
+        h = tgt["height"][gt].reshape(-1, 1, 1)
+        return ((pred[gt] - p_gt).pow(2).sum(-1) / h).mean()

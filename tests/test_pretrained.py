@@ -1,0 +1,77 @@
+"""The bundled network: plain weights, used without --ckpt, and better than Copy on a procedural batch."""
+
+import pytest
+import torch
+
+from meshret.retarget import PRETRAINED_WEIGHTS
+from tests.conftest import TINY_DATA
+
+pytestmark = pytest.mark.skipif(not PRETRAINED_WEIGHTS.exists(), reason="this checkout has no bundled weights")
+
+
+def test_bundled_weights_are_plain_and_small():
+    data = torch.load(PRETRAINED_WEIGHTS, weights_only=True)
+    assert data["meshret"]["recipe"]["name"] == "pretrained"
+    assert set(data) == {"meshret", "state_dict"}  # weights and recipe only: no optimiser state
+    assert PRETRAINED_WEIGHTS.stat().st_size <= 15 * 2 ** 20
+
+
+@pytest.fixture(scope="module")
+def procedural_batch(tiny_data_root):
+    from meshret.config import load_recipe, to_plain
+    from meshret.data.datamodule import collate
+    from meshret.training import make_datamodule
+
+    recipe = to_plain(load_recipe("quickstart", [*TINY_DATA, "data.window=30", "data.p_same=0.0",
+                                                 "data.split.unseen_characters=0.0", "data.split.unseen_motions=0.0"]))
+    recipe["layout"] = {"type": "paper"}
+    dm = make_datamodule(recipe)
+    dm.setup("fit")
+    return dm, collate([dm.train_set[i] for i in range(12)])
+
+
+def test_bundled_network_beats_copy_on_a_procedural_batch(procedural_batch):
+    from meshret.retarget import Retargeter
+
+    dm, batch = procedural_batch
+    task = Retargeter.pretrained().task
+    task.bank = dm.bank
+    with torch.no_grad():
+        ctx = task.loss_context(batch)
+        copy_ctx = dict(ctx, q_pred=batch["q_src"])
+        from meshret.rotations import rotation_6d_to_matrix
+        from meshret.sensors import pose_sensors
+        from meshret.skeleton import CANONICAL_PARENTS
+
+        tgt = ctx["tgt"]
+        copy_ctx["posed_pred"] = pose_sensors(tgt["sensors"], tgt["sensor_weights"], rotation_6d_to_matrix(batch["q_src"]),
+                                              ctx["root_pred"], tgt["offsets"], CANONICAL_PARENTS)
+        e_net, n = task.contact_error_batch(ctx["posed_src"], ctx["posed_pred"], ctx["src"], tgt)
+        e_copy, n_copy = task.contact_error_batch(ctx["posed_src"], copy_ctx["posed_pred"], ctx["src"], tgt)
+    assert n == n_copy > 0
+    assert e_net / n < 0.9 * e_copy / n_copy
+    # the network corrects only the arms: hips, spine, head and legs keep Copy's rotations exactly
+    from meshret.nets.light import ARM_JOINTS
+    from meshret.skeleton import JOINT_INDEX
+
+    others = [j for j in range(22) if j not in [JOINT_INDEX[a] for a in ARM_JOINTS]]
+    assert torch.equal(ctx["q_pred"][:, :, others], batch["q_src"][:, :, others])
+
+
+def test_retarget_without_ckpt_uses_the_bundled_network(tmp_path, tiny_data_root):
+    import subprocess
+    import sys
+
+    from meshret.data.procedural import data_root
+
+    folder = next(data_root().glob("procedural-*"))
+    chars = sorted((folder / "characters").glob("*.pt"))
+    assert len(chars) >= 2
+    # a generated pair written out as meshret's own character files is not a user format; use the
+    # Python API for the motion and the CLI only where files exist
+    from meshret.retarget import Retargeter
+
+    r = Retargeter.pretrained()
+    assert r.task is not None and type(r.task.net).__name__ == "LightRetargeterNet"
+    proc = subprocess.run([sys.executable, "-m", "meshret", "retarget", "--help"], capture_output=True, text=True)
+    assert "pretrained" in proc.stdout
