@@ -114,7 +114,7 @@ def main(argv=None) -> int:
                     err, n = contact_error(src_posed.sensors, posed.sensors, geometry.hand_sensors,
                                            geometry.body_sensors, src_posed.valid, posed.valid,
                                            float(src.arm_radius), float(tgt.arm_radius))
-                    kept = kept_contact_share(src_posed.sensors, posed.sensors, geometry.hand_sensors,
+                    kept, _ = kept_contact_share(src_posed.sensors, posed.sensors, geometry.hand_sensors,
                                               geometry.body_sensors, src_posed.valid, posed.valid,
                                               float(src.arm_radius), float(tgt.arm_radius))
                     row[name] = {"penetration": 100 * float(posed.penetration.mean()), "contact_error": float(err),

@@ -45,6 +45,21 @@ def load_checkpoint(path) -> dict:
     return data
 
 
+def export_weights(ckpt, out) -> Path:
+    """Strip a ``meshret fit`` checkpoint to what inference reads: the recipe and the weights.
+
+    Optimiser states, loop counters and callbacks' states are dropped (the bundled model is made this
+    way from its run's ``last.ckpt``); the result loads with ``torch.load(weights_only=True)``.
+    """
+    from .atomic import atomic_torch_save
+
+    data = load_checkpoint(ckpt)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_torch_save({"meshret": data["meshret"], "state_dict": data["state_dict"]}, out)
+    return out
+
+
 class Retargeter:
     """Retarget motions between characters.
 

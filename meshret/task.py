@@ -73,6 +73,16 @@ class MeshRetTask(L.LightningModule):
         self.losses = LossSet(self.recipe["losses"])
         #: D̂_B is computed only when some loss reads it (the light recipe's losses do not)
         self.needs_field_pred = "field_pred" in self.losses.keys
+        #: surface samples of every bank character, when a loss reads them (see attach_characters)
+        self.needs_samples = "posed_samples_pred" in self.losses.keys
+        self.samples = None
+
+    def attach_characters(self, characters) -> None:
+        """Surface samples (:mod:`meshret.sensors.samples`) of the bank's characters, in bank order."""
+        from .sensors.samples import stack_samples
+
+        node = dict(self.recipe.get("samples") or {})
+        self.samples = stack_samples(list(characters), **node)
 
     def configure_metrics(self) -> None:
         hands = torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]])
@@ -85,8 +95,11 @@ class MeshRetTask(L.LightningModule):
 
     # -- setup ----------------------------------------------------------------------------------------
     def setup(self, stage=None) -> None:
-        if self.bank is None and self.trainer is not None and self.trainer.datamodule is not None:
-            self.bank = self.trainer.datamodule.bank
+        dm = self.trainer.datamodule if self.trainer is not None else None
+        if self.bank is None and dm is not None:
+            self.bank = dm.bank
+        if self.needs_samples and self.samples is None and dm is not None:
+            self.attach_characters(dm.library.characters[n] for n in self.bank.names)
 
     def val_split_names(self) -> list[str]:
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
@@ -140,7 +153,19 @@ class MeshRetTask(L.LightningModule):
         R_src = rotation_6d_to_matrix(batch["q_src"])
         _, joints_src = forward_kinematics(R_src, batch["root_src"], src["offsets"][:, None], CANONICAL_PARENTS)
         _, joints_pred = forward_kinematics(R_pred, out["root"], tgt["offsets"][:, None], CANONICAL_PARENTS)
-        return {"q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
+        extra = {}
+        if self.needs_samples:
+            if self.samples is None:
+                from .errors import ConfigError
+
+                raise ConfigError("losses: a loss reads surface samples; call task.attach_characters(...) first")
+            idx = batch["tgt"].long().cpu()
+            stride = int(self.recipe.get("samples_frame_stride", 2))
+            rows, weights = self.samples.rows[idx].to(dev), self.samples.weights[idx].to(dev)
+            extra = {"posed_samples_pred": pose_sensors(rows, weights, R_pred[:, ::stride], out["root"][:, ::stride],
+                                                        tgt["offsets"], CANONICAL_PARENTS),
+                     "samples_n_arm": self.samples.n_arm}
+        return {**extra, "q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
                 "joints_src": joints_src, "joints_pred": joints_pred, "batch": batch,
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
                 "sensor_coords": self.coords,

@@ -92,3 +92,34 @@ class PenetrationLoss(Loss):
         sv = valid[:, body][:, None].expand(B, T, -1)
         pv = valid[:, arm][:, None].expand(B, T, -1)
         return penetration_penalty(pts, surf, nrm, tgt["arm_radius"], sv, pv, self.margin)
+
+
+@LOSSES.register("surface_penetration")
+class SurfacePenetrationLoss(Loss):
+    """Arm surface samples of the predicted pose inside the target's body (sample-frame proxy).
+
+    The same signed distance as :class:`PenetrationLoss`, on :mod:`meshret.sensors.samples` (points
+    spread by area over the arms and the body, posed like sensors) rather than on the sensors, which
+    leave room for a hand to sink between them. ``mean(relu(margin − s)² / R²)`` over arm samples, with
+    ``s`` the height above the nearest body sample's tangent plane, counted within ``reach`` arm radii
+    of the body (4: a hand sunk deep into a belly still counts).
+
+    ctx keys: ``posed_samples_pred`` (B, T', P, 4, 3) (the first ``n_arm`` on the arms),
+    ``samples_n_arm`` (int), ``tgt`` (``arm_radius`` (B,)).
+    """
+
+    keys = ("posed_samples_pred", "samples_n_arm", "tgt")
+
+    def __init__(self, weight: float = 1.0, margin: float = 0.5, reach: float = 4.0):
+        super().__init__(weight)
+        self.margin, self.reach = float(margin), float(reach)
+
+    def forward(self, ctx):
+        posed = self.get(ctx, "posed_samples_pred")
+        n_arm = int(self.get(ctx, "samples_n_arm"))
+        R = self.get(ctx, "tgt")["arm_radius"].to(posed.dtype)
+        B, T = posed.shape[:2]
+        reach = (self.reach * R).reshape(B, 1).expand(B, T)
+        s = proxy_signed_distance(posed[:, :, :n_arm, 0], posed[:, :, n_arm:, 0], posed[:, :, n_arm:, 1], reach=reach)
+        pen = torch.relu(self.margin - s).nan_to_num(0.0, posinf=0.0) ** 2 / R.reshape(B, 1, 1) ** 2
+        return pen.mean()

@@ -22,10 +22,10 @@ needs to change:
   zero-initialised head: untrained it is Copy; the hips, spine, neck, head and legs keep Copy's local
   rotations by construction (an upright source stays upright, feet stay planted).
 
-Costs (``S = 288`` sensors, two arm groups of ``K = 48`` observers × ``M = 24`` slots, widths 32/32/64,
-``d_model`` 64, 2 layers, 30-frame windows): about 0.35 M multiply-adds per pair stage and frame
-(2,304 pairs × (8·32 + 32·32 + gathers)) plus 0.2 M for the transformer: ≈ 1.2 MFLOP per frame, against
-≈ 2 GFLOP for the paper-size ``dmi_pointnet``.
+Costs (``S = 288`` sensors, the recipe ``pretrained``: two arm groups of ``K = 48`` observers × ``M = 12``
+slots (L = 4 per target part), widths 16/32/64, ``d_model`` 64, 2 layers, 30-frame windows), counted with
+``torch.utils.flop_counter`` on one window: 2.2 MFLOP per frame in the network's matmuls and 1.0 MFLOP
+in the sensor FK of both characters, against ≈ 2 GFLOP per frame for the paper-size ``dmi_pointnet``.
 
 Shapes: see :meth:`LightRetargeterNet.forward`. Units: cm in, dimensionless features inside.
 """
