@@ -38,10 +38,10 @@ losses:
   ef: {type: ef, weight: 0.0}
   penetration: {type: penetration, weight: 20.0, margin: 0.5}
   surface_penetration: {type: surface_penetration, weight: 100.0, margin: 0.5, reach: 4.0}
-  contact: {type: contact, weight: 1.0}
+  contact: {type: contact, weight: 2.0}
   hand_placement: {type: hand_placement, weight: 5.0}
   smooth: {type: smooth, weight: 50.0}
-  ground_truth: {type: ground_truth, weight: 20.0}
+  ground_truth: {type: ground_truth, weight: 40.0}
 samples: {n_arm: 128, n_body: 448, seed: 0}   # surface samples the push-out term reads
 samples_frame_stride: 2
 optim: {lr: 1.0e-3, disc_lr: 1.0e-4, grad_clip: 1.0}

@@ -6,7 +6,8 @@ motion's meaning while it does.
 
 * ``contact``: the appendix-B contact error made a loss. Hand-sensor/body-sensor pairs closer than
   ``reach`` arm radii in the source must not move apart on the target, each side's distance over its
-  own arm radius: ``mean(relu(d̂/r_B − d/r_A)²)`` over the source's contact pairs.
+  own arm radius: ``mean(huber(relu(d̂/r_B − d/r_A)))`` over the source's contact pairs (squared up to
+  one arm radius, linear beyond).
 * ``hand_placement``: ``1 − cos`` between the source's and the target's hand-to-head, hand-to-chest and
   hand-to-other-hand directions (the posture check of the benchmarks).
 * ``ground_truth``: where the batch has a paired ground truth (procedural pairs: the action solved on
@@ -65,7 +66,10 @@ class ContactKeepLoss(Loss):
         ok = (src["sensor_valid"][:, hand, None] & src["sensor_valid"][:, None, body]
               & tgt["sensor_valid"][:, hand, None] & tgt["sensor_valid"][:, None, body])[:, None]
         contact = (d_src < self.reach) & ok
-        gap = torch.relu(d_tgt - d_src.detach()).pow(2)
+        gap = torch.relu(d_tgt - d_src.detach())
+        # squared up to one arm radius, linear beyond (Huber): a pair Copy leaves metres away must not
+        # outweigh the push-out and placement terms
+        gap = torch.where(gap < 1.0, gap.pow(2), 2.0 * gap - 1.0)
         return (gap * contact).sum() / contact.sum().clamp(min=1)
 
 
