@@ -2,11 +2,16 @@
 
 The 6D representation is Zhou et al. (CVPR 2019): the first two *columns* of the rotation matrix,
 stored as ``(..., 6) = [R[:,0], R[:,1]]``; it maps back through Gram-Schmidt. Quaternions are
-``(x, y, z, w)`` as roma and scipy store them.
+``(x, y, z, w)`` as roma, scipy and glTF store them.
+
+The torch functions serve the network and the kinematics; the ``*_np`` functions at the end are their
+float64 numpy counterparts for the file readers and writers (:mod:`meshret.io`), kept here so that
+rotation maths lives in one module.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import roma
 import torch
 
@@ -53,3 +58,74 @@ def slerp_matrices(R0: torch.Tensor, R1: torch.Tensor, t: torch.Tensor) -> torch
     w0 = torch.where(small, 1 - t, torch.sin((1 - t) * theta) / torch.where(small, torch.ones_like(sin), sin))
     w1 = torch.where(small, t, torch.sin(t * theta) / torch.where(small, torch.ones_like(sin), sin))
     return quaternion_to_matrix(w0 * q0 + w1 * q1)
+
+
+# ----------------------------------------------------------------------------------------------
+# numpy (float64) helpers for the file readers and writers, which work in numpy throughout
+
+
+def quaternion_to_matrix_np(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (x, y, z, w; normalised here) -> (..., 3, 3) float64 rotation matrices.
+
+    Written out rather than through scipy so that glTF rest and animation matrices come out bit for bit
+    the same on every scipy version (the readers' tests compare files exactly).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.clip(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12, None)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def matrix_to_quaternion_np(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) float64 unit quaternions (x, y, z, w), w >= 0 (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, dtype=np.float64)
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(R.shape[:-2] + (4,))
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def continuous_quaternions_np(R: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) -> (T, 4) quaternions (x, y, z, w) with no sign flip between consecutive frames."""
+    q = matrix_to_quaternion_np(R)
+    for t in range(1, len(q)):
+        if np.dot(q[t], q[t - 1]) < 0:
+            q[t] = -q[t]
+    return q
+
+
+def slerp_quaternions_np(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Shortest-path spherical interpolation of (..., 4) quaternions with (...) weights ``u`` in [0, 1]."""
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    d = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(d[..., None] < 0, -q1, q1)
+    d = np.abs(d)
+    u = np.asarray(u, dtype=np.float64)
+    theta = np.arccos(np.clip(d, -1.0, 1.0))
+    s = np.sin(theta)
+    small = s < 1e-6
+    s_safe = np.where(small, 1.0, s)
+    a = np.where(small, 1 - u, np.sin((1 - u) * theta) / s_safe)
+    b = np.where(small, u, np.sin(u * theta) / s_safe)
+    q = a[..., None] * q0 + b[..., None] * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def nearest_rotation_np(L: np.ndarray) -> np.ndarray:
+    """The nearest rotation (polar decomposition, by SVD) of (..., 3, 3) linear maps; det +1."""
+    u, _, vt = np.linalg.svd(L)
+    d = np.sign(np.linalg.det(u @ vt))
+    u = u.copy()
+    u[..., :, -1] *= d[..., None]
+    return u @ vt

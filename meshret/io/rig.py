@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..joint_map import JointMap
+from ..rotations import nearest_rotation_np
 from ..skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, NUM_JOINTS, Skeleton
 
 
@@ -144,16 +145,9 @@ def canonical_pose_from_globals(global_tf: np.ndarray, rig: SourceRig, jmap: Joi
     for c, p in enumerate(CANONICAL_PARENTS):
         if p >= 0:
             local[:, c] = np.swapaxes(world[:, p], -1, -2) @ world[:, c]
-    local = _orthonormalize(local)
+    local = nearest_rotation_np(local)
     root = global_tf[:, jmap.source[0], :3, 3].copy()
     return local, root
-
-
-def _orthonormalize(R: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(R)
-    d = np.sign(np.linalg.det(u @ vt))
-    u[..., :, -1] *= d[..., None]
-    return u @ vt
 
 
 def rig_locals_from_canonical(rotations: np.ndarray, root: np.ndarray, offsets: np.ndarray, rig: SourceRig,

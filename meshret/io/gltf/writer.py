@@ -26,11 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write
-from ..errors import FileFormatError, InvalidValueError
-from ..skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS
-from .gltf import matrix_to_quat
-from .rig import rig_locals_from_canonical
+from ...atomic import atomic_write
+from ...errors import FileFormatError, InvalidValueError
+from ...rotations import continuous_quaternions_np, matrix_to_quaternion_np, nearest_rotation_np
+from ...skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS
+from ..rig import rig_locals_from_canonical
 
 __all__ = ["write_gltf_animation", "M_PER_CM"]
 
@@ -75,15 +75,6 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
             np.add.at(n, f[:, k], fn)
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     return np.where(ln > 1e-20, n / np.where(ln > 1e-20, ln, 1.0), np.array([0.0, 1.0, 0.0]))
-
-
-def _continuous_quats(R: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) -> (T, 4) quaternions with no sign flips between consecutive frames."""
-    q = matrix_to_quat(R)
-    for t in range(1, len(q)):
-        if np.dot(q[t], q[t - 1]) < 0:
-            q[t] = -q[t]
-    return q
 
 
 class _Blob:
@@ -206,7 +197,7 @@ def write_gltf_animation(path, character, motion, *, name: str | None = None) ->
             children[p].append(j + 1)
     for j in range(J):
         t = rest_local[j, :3, 3] * M_PER_CM
-        q = matrix_to_quat(rest_local[j, :3, :3])
+        q = matrix_to_quaternion_np(rest_local[j, :3, :3])
         gltf.nodes.append(pygltflib.Node(name=names[j], translation=[float(x) for x in t],
                                          rotation=[float(x) for x in q], children=children[j] or None))
     roots = [j for j, p in enumerate(parents) if p < 0]
@@ -231,7 +222,7 @@ def write_gltf_animation(path, character, motion, *, name: str | None = None) ->
         moving = np.abs(trans[:, j] - rest_local[j, :3, 3]).max() > 1e-4  # cm
         if parents[j] < 0 or moving:
             channel(j + 1, "translation", trans[:, j] * M_PER_CM, "VEC3")
-        channel(j + 1, "rotation", _continuous_quats(_orthonormal(local[:, j, :3, :3])), "VEC4")
+        channel(j + 1, "rotation", continuous_quaternions_np(nearest_rotation_np(local[:, j, :3, :3])), "VEC4")
     gltf.animations.append(pygltflib.Animation(name=name or motion.name or "motion", samplers=samplers,
                                                channels=channels))
 
@@ -246,14 +237,6 @@ def write_gltf_animation(path, character, motion, *, name: str | None = None) ->
         _validate(str(tmp), J, len(verts), len(channels), path)  # read back before it replaces anything
 
     return atomic_write(path, write)
-
-
-def _orthonormal(R: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(R)
-    d = np.sign(np.linalg.det(u @ vt))
-    u = u.copy()
-    u[..., :, -1] *= d[..., None]
-    return u @ vt
 
 
 def _validate(tmp, J: int, V: int, n_channels: int, path: Path) -> None:
