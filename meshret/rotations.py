@@ -129,3 +129,30 @@ def nearest_rotation_np(L: np.ndarray) -> np.ndarray:
     u = u.copy()
     u[..., :, -1] *= d[..., None]
     return u @ vt
+
+
+def euler_to_matrix_np(axes: str, degrees: np.ndarray) -> np.ndarray:
+    """(N, k) angles in degrees about ``axes`` (k letters of XYZ), composed intrinsically -> (N, 3, 3) (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler(axes.upper(), degrees, degrees=True).as_matrix()
+
+
+def matrix_to_euler_np(R: np.ndarray, axes: str) -> np.ndarray:
+    """(N, 3, 3) -> (N, k) intrinsic angles in degrees about ``axes`` (k of XYZ, in that order; scipy).
+
+    Fewer than three axes are completed to three for the decomposition and the extra angles dropped
+    (they are ~0 for a rotation the given axes can express). Near gimbal lock scipy warns and still
+    returns angles that rebuild the matrix; the warning is silenced.
+    """
+    import warnings
+
+    from scipy.spatial.transform import Rotation
+
+    if not axes:
+        return np.zeros((R.shape[0], 0))
+    full = axes + "".join(a for a in "XYZ" if a not in axes)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ang = Rotation.from_matrix(R).as_euler(full, degrees=True)
+    return ang[:, : len(axes)]

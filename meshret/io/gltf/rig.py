@@ -1,4 +1,4 @@
-"""The rig of a glTF file: all skins merged into one rig, bind transforms, the unit rule (see :mod:`meshret.io.gltf`)."""
+"""The rig of a glTF file: all skins merged into one, bind transforms, the unit rule (see :mod:`meshret.io.gltf`)."""
 
 from __future__ import annotations
 
