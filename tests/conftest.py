@@ -56,7 +56,7 @@ def tiny_data_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("meshret-data")
     os.environ["MESHRET_DATA"] = str(root)
     os.environ.setdefault("MESHRET_CACHE", str(tmp_path_factory.mktemp("meshret-cache")))
-    from meshret.data.procedural import ProceduralConfig, build_procedural
+    from meshret.procedural.build import ProceduralConfig, build_procedural
 
     build_procedural(ProceduralConfig(n_characters=4, variations=1), root, workers=1, progress=False)
     return root

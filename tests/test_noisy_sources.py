@@ -72,10 +72,10 @@ def test_diagnosis_flags_mousey_angry():
 
 @pytest.mark.slow
 def test_diagnosis_does_not_flag_a_generated_clap():
-    from meshret.data.actions import plan
-    from meshret.data.bodies import make_character
-    from meshret.data.solve import BodyModel
-    from meshret.data.synth import synthesize
+    from meshret.procedural.actions import plan
+    from meshret.procedural.bodies import make_character
+    from meshret.procedural.solve import BodyModel
+    from meshret.procedural.synth import synthesize
 
     body = make_character("average", seed=0, name="average")
     clap = synthesize(BodyModel(body), plan("clap", 0)).motion

@@ -28,7 +28,7 @@ def _common(p) -> None:
 
 
 def _config(args):
-    from ..data.procedural import ProceduralConfig
+    from ..procedural.build import ProceduralConfig
 
     if args.tiny:
         return ProceduralConfig(n_characters=4, variations=1, seed=args.seed)
@@ -36,7 +36,7 @@ def _config(args):
 
 
 def run(args) -> int:
-    from ..data.procedural import build_procedural, load_index
+    from ..procedural.build import build_procedural, load_index
 
     cfg = _config(args)
     t0 = time.time()

@@ -64,10 +64,10 @@ class MotionLibrary:
 @DATASETS.register("procedural")
 def procedural(n_characters: int = 24, variations: int = 3, actions=None, seed: int = 0, resolution=None,
                root: str | None = None, workers: int | None = None, progress: bool = True) -> MotionLibrary:
-    """The embedded default: built on first use into the cache (see :mod:`meshret.data.procedural`)."""
-    from .actions import ACTIONS
-    from .procedural import (ProceduralConfig, build_procedural, load_index, load_procedural_character,
-                             load_procedural_clips)
+    """The embedded default: built on first use into the cache (see :mod:`meshret.procedural.build`)."""
+    from ..procedural.actions import ACTIONS
+    from ..procedural.build import (ProceduralConfig, build_procedural, load_index, load_procedural_character,
+                                   load_procedural_clips)
 
     cfg = ProceduralConfig(n_characters=n_characters, variations=variations, actions=list(actions or ACTIONS),
                            seed=seed, resolution=resolution)

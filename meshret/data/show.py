@@ -8,7 +8,7 @@ import torch
 
 from ..kinematics import forward_kinematics, skin, skinning_transforms
 from ..skeleton import CANONICAL_PARENTS
-from .procedural import load_index, load_procedural_character, load_procedural_clips
+from ..procedural.build import load_index, load_procedural_character, load_procedural_clips
 
 
 def posed_vertices(character, rotations, root):

@@ -41,7 +41,7 @@ ON_BELLY = _rot("y", -130) @ _rot("z", -75)
 
 @pytest.fixture(scope="module")
 def body():
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     torch.set_num_threads(1)
     return make_character("average")

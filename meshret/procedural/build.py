@@ -1,8 +1,8 @@
 """The embedded default dataset: procedural bodies performing procedural contact-rich actions.
 
-``build_procedural(...)`` generates ``n_characters`` bodies (:mod:`meshret.data.bodies`) and, on each
-of them, every (action, variation) of :mod:`meshret.data.actions` solved on that body
-(:mod:`meshret.data.solve`), at 30 fps. A clip whose contact cannot be reached on a body (a short-armed
+``build_procedural(...)`` generates ``n_characters`` bodies (:mod:`meshret.procedural.bodies`) and, on each
+of them, every (action, variation) of :mod:`meshret.procedural.actions` solved on that body
+(:mod:`meshret.procedural.solve`), at 30 fps. A clip whose contact cannot be reached on a body (a short-armed
 body and the back of its head), or that still puts :data:`MAX_ARM_INSIDE` or more of an arm's
 vertices inside the rest of the body on a checked frame, is left out for that body and listed in the
 index with the reason, so every clip that exists is a valid ground truth for every other body that
@@ -41,7 +41,7 @@ def _generator_version() -> str:
     """The series plus a hash of the generator's own source files: any change to them rebuilds."""
     here = Path(__file__).parent
     h = hashlib.sha1()
-    for mod in ("bodies.py", "sdf.py", "actions.py", "solve.py", "synth.py", "procedural.py"):
+    for mod in ("bodies.py", "sdf.py", "actions.py", "solve.py", "synth.py", "build.py"):
         f = here / mod
         if f.exists():
             h.update(f.read_bytes())

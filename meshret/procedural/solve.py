@@ -364,7 +364,7 @@ def _assist(body, key, rot, max_iter: int = 16):
 
 def with_clavicle(rot: torch.Tensor, side: str, forward: float, up: float) -> torch.Tensor:
     """Local rotations with one clavicle turned further ``forward`` and ``up`` (degrees, see
-    :func:`meshret.data.actions.clavicle`)."""
+    :func:`meshret.procedural.actions.clavicle`)."""
     if not forward and not up:
         return rot
     out = rot.clone()

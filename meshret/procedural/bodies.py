@@ -10,7 +10,7 @@ facing +Z, the character's left at +X, feet on y = 0) and a skinned character
   chest, closed by a pelvis ellipsoid and a shoulder-girdle capsule; the neck a round cone, the head
   and jaw ellipsoids; limbs tapered round cones (plus a calf); hands a flattened rounded-box palm,
   a flattened ellipsoid for the fingers and a thumb; feet rounded boxes pointing +Z. It is evaluated
-  on a regular grid only near each primitive (see :mod:`meshret.data.sdf`), meshed with marching
+  on a regular grid only near each primitive (see :mod:`meshret.procedural.sdf`), meshed with marching
   cubes and cleaned with trimesh (largest component, outward normals, light Taubin smoothing): one
   watertight surface;
 * the union is structured so that limbs never blend with each other: ``body = min over limbs of

@@ -3,10 +3,10 @@
 import pytest
 import torch
 
-from meshret.data.actions import ACTIONS, plan
-from meshret.data.bodies import make_character
-from meshret.data.solve import BodyModel
-from meshret.data.synth import synthesize
+from meshret.procedural.actions import ACTIONS, plan
+from meshret.procedural.bodies import make_character
+from meshret.procedural.solve import BodyModel
+from meshret.procedural.synth import synthesize
 from meshret.metrics.penetration import motion_penetration
 
 BODIES = ["average", "obese", "child"]

@@ -1,6 +1,6 @@
-"""Turn an :class:`~meshret.data.actions.ActionPlan` into a 30 fps :class:`~meshret.motion.Motion` on one body.
+"""Turn an :class:`~meshret.procedural.actions.ActionPlan` into a 30 fps :class:`~meshret.motion.Motion` on one body.
 
-Keyframes are solved on the body (:mod:`meshret.data.solve`), then every frame interpolates the two
+Keyframes are solved on the body (:mod:`meshret.procedural.solve`), then every frame interpolates the two
 surrounding keyframes' local rotations by slerp with a smoothstep ease (so a held contact is held
 exactly between two contact keys that share a pose, and motion starts and stops softly). The root
 stays over the rest hips; its height follows the feet so the lower foot stays on its rest height

@@ -10,7 +10,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from meshret.character import default_parts
-from meshret.data.bodies import PRESETS, BodyShape, body_layout, make_character, make_population, make_skeleton
+from meshret.procedural.bodies import PRESETS, BodyShape, body_layout, make_character, make_population, make_skeleton
 from meshret.errors import InvalidValueError
 from meshret.kinematics import forward_kinematics, skin, skinning_transforms
 from meshret.skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, JOINT_INDEX, PART_INDEX, children_of

@@ -5,7 +5,7 @@ rotation vectors in degrees, in the world-aligned rest frame: +X the character's
 forward) and, for contact actions, *hand goals*: where a palm must be, expressed on the performing
 character's own body through a semantic surface coordinate (bone, l, φ) — the same coordinates the
 sensors use — so the same action means the same contact on every body. The solver
-(:mod:`meshret.data.solve`) turns goals into arm rotations on each character's mesh, keeping the
+(:mod:`meshret.procedural.solve`) turns goals into arm rotations on each character's mesh, keeping the
 arms out of the body (elbow swivel, clavicle, palm pitch); arms without a goal hang as the base
 pose says, raised on a body where they would sink into the torso.
 
