@@ -1,4 +1,7 @@
-"""DMI and distance-matrix fields: selection against brute force, invariance, config swaps, masks."""
+"""DMI and distance-matrix fields: selection against brute force, invariance, config swaps, masks.
+
+Every check on a character runs on a generated body (no data files) and on Mousey (../shared/data).
+"""
 
 from __future__ import annotations
 
@@ -14,12 +17,14 @@ from meshret.fields import DMIField, FieldValue, naive_field
 from meshret.registry import FIELDS, SENSOR_LAYOUTS
 from meshret.sensors import extract_sensors, pose_sensors
 from meshret.skeleton import PART_INDEX
-from tests.conftest import SHARED_DATA, shared_path
+from tests.conftest import SHARED_DATA
+from tests.sensors.synthetic import character
 
 
-@pytest.fixture(scope="module")
-def mousey():
-    ch = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+@pytest.fixture(scope="module", params=["generated:average", "Mousey"])
+def body(request):
+    """A character and its paper sensors: a generated body (always runs) and Mousey (needs ../shared/data)."""
+    ch = character(request.param)
     return ch, extract_sensors(ch)
 
 
@@ -70,8 +75,8 @@ def _brute_selection(posed, valid, parts, obs_part, tgt_part, n_near, n_far):
 
 
 @pytest.mark.parametrize("ratio", [1.0, 0.0, 0.5])
-def test_selection_matches_brute_force(mousey, ratio):
-    ch, s = mousey
+def test_selection_matches_brute_force(body, ratio):
+    ch, s = body
     rot, root = smooth_poses(2, 6, seed=3)
     posed = posed_of(ch, s, rot, root)
     field = DMIField(L=10, proximal_ratio=ratio)
@@ -94,8 +99,8 @@ def test_selection_matches_brute_force(mousey, ratio):
             assert not g.near.any()
 
 
-def test_topk_equals_naive_all_pairs(mousey):
-    ch, s = mousey
+def test_topk_equals_naive_all_pairs(body):
+    ch, s = body
     rot, root = smooth_poses(2, 5, seed=4)
     posed = posed_of(ch, s, rot, root)
     field = FIELDS.build({"type": "dmi"})
@@ -117,8 +122,8 @@ def test_topk_equals_naive_all_pairs(mousey):
         assert torch.allclose(f32[g].values[agree], n32[g].values[agree], atol=1e-3)
 
 
-def test_field_values_layout_and_shapes(mousey):
-    ch, s = mousey
+def test_field_values_layout_and_shapes(body):
+    ch, s = body
     rot, root = smooth_poses(1, 3, seed=5)
     posed = posed_of(ch, s, rot, root)
     field = DMIField()
@@ -148,8 +153,8 @@ def test_field_values_layout_and_shapes(mousey):
     assert (dist[..., :20][..., near[:20]].max(-1).values <= dist[..., :20][..., ~near[:20]].min(-1).values)[both].all()
 
 
-def test_invalid_sensors_never_selected_and_masks_combine(mousey):
-    ch, s = mousey
+def test_invalid_sensors_never_selected_and_masks_combine(body):
+    ch, s = body
     rot, root = smooth_poses(2, 3, seed=6)
     posed = posed_of(ch, s, rot, root)
     field = DMIField(L=20)
@@ -176,8 +181,8 @@ def test_invalid_sensors_never_selected_and_masks_combine(mousey):
 # ---------------------------------------------------------------------------------------------------- invariance
 
 
-def test_rigid_transform_leaves_the_field_unchanged(mousey):
-    ch, s = mousey
+def test_rigid_transform_leaves_the_field_unchanged(body):
+    ch, s = body
     rot, root, kind = clip_or_random(ch)
     g = torch.Generator().manual_seed(7)
     R = roma.rotvec_to_rotmat(torch.randn(3, generator=g, dtype=torch.float64) * 2.0)
@@ -208,8 +213,8 @@ def test_rigid_transform_leaves_the_field_unchanged(mousey):
         assert torch.allclose(a32[name].values[same], b32[name].values[same], atol=2e-3)
 
 
-def test_field_is_differentiable_in_rotations(mousey):
-    ch, s = mousey
+def test_field_is_differentiable_in_rotations(body):
+    ch, s = body
     rot, root = smooth_poses(1, 2, seed=8)
     rot.requires_grad_(True)
     posed = posed_of(ch, s, rot, root)
@@ -223,8 +228,8 @@ def test_field_is_differentiable_in_rotations(mousey):
 # ---------------------------------------------------------------------------------------------------- config
 
 
-def test_config_swaps_layout_and_field(mousey):
-    ch, _ = mousey
+def test_config_swaps_layout_and_field(body):
+    ch, _ = body
     layout = SENSOR_LAYOUTS.build({"type": "phi_half"})
     s = extract_sensors(ch, layout)
     assert s.num_sensors == 144

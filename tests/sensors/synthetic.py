@@ -1,7 +1,8 @@
-"""Analytic test characters for the sensor tests (no data files needed)."""
+"""Test characters that need no data files: an analytic cylinder and meshret's own generated bodies."""
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 
@@ -90,6 +91,29 @@ def cylinder_character(joint="LeftArm", child="LeftForeArm", **kw) -> Character:
     W[:, JOINT_INDEX[joint]] = 1.0
     return Character(name=f"cylinder_{joint}", vertices=V, faces=F, skeleton=skel, weights=W, height=180.0,
                      arm_radius=CYL_RADIUS)
+
+
+#: Generated bodies the sensor and field checks run on: the default, the thickest and the big-headed preset.
+GENERATED = ("average", "obese", "cartoon")
+
+
+@functools.lru_cache(maxsize=None)
+def generated_character(preset: str = "average") -> Character:
+    """A body of meshret's procedural generator (:mod:`meshret.procedural.bodies`): a watertight, skinned,
+    Mixamo-proportioned T-pose (cm, Y up, facing +Z); built once per preset per session (about a second)."""
+    from meshret.procedural.bodies import make_character
+
+    return make_character(preset, seed=0)
+
+
+def character(name: str) -> Character:
+    """``generated:<preset>`` (no data needed) or a shared Mixamo character (skipped when ../shared is absent)."""
+    if name.startswith("generated:"):
+        return generated_character(name.split(":", 1)[1])
+    import meshret
+    from tests.conftest import shared_path
+
+    return meshret.load_character(shared_path("mixamo", "characters", f"{name}.npz"))
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -1,4 +1,7 @@
-"""Sensor forward kinematics: rest pose identity, per-sensor brute force, orthonormal frames, gradients."""
+"""Sensor forward kinematics: rest pose identity, per-sensor brute force, orthonormal frames, gradients.
+
+The checks on a character run on generated bodies (no data files) and on Mousey (../shared/data).
+"""
 
 from __future__ import annotations
 
@@ -6,16 +9,15 @@ import pytest
 import roma
 import torch
 
-import meshret
 from meshret.kinematics import forward_kinematics
 from meshret.sensors import extract_sensors, pose_sensors
-from tests.conftest import shared_path
-from tests.sensors.synthetic import cylinder_character
+from tests.sensors.synthetic import character, cylinder_character
 
 
-@pytest.fixture(scope="module")
-def mousey():
-    ch = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+@pytest.fixture(scope="module", params=["generated:average", "generated:obese", "Mousey"])
+def body(request):
+    """A character and its paper sensors: generated bodies (always run) and Mousey (needs ../shared/data)."""
+    ch = character(request.param)
     return ch, extract_sensors(ch)
 
 
@@ -30,8 +32,8 @@ def _args(ch, s):
     return s.as_tensor(), s.weights, ch.skeleton.offsets, ch.skeleton.parents
 
 
-def test_rest_pose_gives_rest_sensors(mousey):
-    ch, s = mousey
+def test_rest_pose_gives_rest_sensors(body):
+    ch, s = body
     sensors, w, off, parents = _args(ch, s)
     rot = torch.eye(3).expand(2, 3, 22, 3, 3)
     root = off[0].expand(2, 3, 3)
@@ -41,8 +43,8 @@ def test_rest_pose_gives_rest_sensors(mousey):
     assert posed[:, :, ~s.valid].abs().max() == 0  # invalid sensors stay zero
 
 
-def test_matches_per_sensor_brute_force(mousey):
-    ch, s = mousey
+def test_matches_per_sensor_brute_force(body):
+    ch, s = body
     sensors, w, off, parents = _args(ch, s)
     rot, root = _random_pose(2, 2, dtype=torch.float64)
     posed = pose_sensors(sensors.double(), w.double(), rot, root, off.double(), parents)
@@ -63,8 +65,8 @@ def test_matches_per_sensor_brute_force(mousey):
                 assert torch.allclose(posed[b, t, i, 1], n_ / n_.norm(), atol=1e-8)
 
 
-def test_frames_stay_orthonormal_and_batched_inputs(mousey):
-    ch, s = mousey
+def test_frames_stay_orthonormal_and_batched_inputs(body):
+    ch, s = body
     sensors, w, off, parents = _args(ch, s)
     rot, root = _random_pose(3, 4, scale=1.0, seed=1)
     posed = pose_sensors(sensors.expand(3, -1, -1, -1), w.expand(3, -1, -1), rot, root, off.expand(3, -1, -1),

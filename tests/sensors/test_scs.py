@@ -1,4 +1,4 @@
-"""Sensor layouts and SCS extraction: analytic cylinder, every Mixamo character, semantics, caching."""
+"""Sensor layouts and SCS extraction: analytic cylinder, generated bodies, every Mixamo character, semantics, caching."""
 
 from __future__ import annotations
 
@@ -14,14 +14,10 @@ from meshret.sensors import BONE_INDEX, BONES, Association, GridLayout, SensorLa
 from meshret.sensors import scs
 from meshret.sensors.scs import sensor_rays
 from meshret.skeleton import PART_INDEX
-from tests.conftest import mixamo_characters, shared_path
-from tests.sensors.synthetic import CYL_RADIUS, CYL_SEGMENTS, cylinder_character
+from tests.conftest import mixamo_characters
+from tests.sensors.synthetic import CYL_RADIUS, CYL_SEGMENTS, GENERATED, character, cylinder_character
 
 ARM = BONE_INDEX["LeftArm"]
-
-
-def _mixamo(name):
-    return meshret.load_character(shared_path("mixamo", "characters", f"{name}.npz"))
 
 
 def _index(sensors, bone, l, phi):
@@ -186,12 +182,13 @@ def test_cache_memory_and_disk(monkeypatch, tmp_path):
     assert other is not s3 and len(list(tmp_path.glob("*.pt"))) == 2
 
 
-# ---------------------------------------------------------------------------------------------------- Mixamo
+# ---------------------------------------------------------------------------------------------------- bodies
 
 
-@pytest.mark.parametrize("name", mixamo_characters())
-def test_mixamo_paper_sensors(name):
-    ch = _mixamo(name)
+@pytest.mark.parametrize("name", [f"generated:{p}" for p in GENERATED] + mixamo_characters())
+def test_paper_sensors(name):
+    """Generated bodies (no data needed; measured 264-268 of 288 valid) and every shared Mixamo character."""
+    ch = character(name)
     s = extract_sensors(ch, "paper")
     assert s.num_sensors == 288
     assert s.num_valid >= 0.9 * 288, f"{name}: only {s.num_valid}/288 valid sensors"
@@ -212,9 +209,9 @@ def test_mixamo_paper_sensors(name):
         assert (sign * x[on_side] >= 0).all()
 
 
-@pytest.mark.parametrize("name", ["Mousey", "Warrok_W_Kurniawan"])
+@pytest.mark.parametrize("name", ["generated:average", "generated:cartoon", "Mousey", "Warrok_W_Kurniawan"])
 def test_semantic_consistency(name):
-    ch = _mixamo(name)
+    ch = character(name)
     s = extract_sensors(ch, "paper")
     o, d, _ = sensor_rays(ch, "paper")
     fwd = ch.forward.double()
