@@ -45,6 +45,18 @@ def identity_6d(*shape: int, dtype=torch.float32) -> torch.Tensor:
     return out
 
 
+def shortest_arc_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(N, 3, 3) rotations taking the directions a (N, 3) onto b (N, 3) by the shortest arc (identity if parallel)."""
+    a = torch.nn.functional.normalize(a, dim=-1)
+    b = torch.nn.functional.normalize(b, dim=-1)
+    axis = torch.linalg.cross(a, b, dim=-1)
+    s = axis.norm(dim=-1, keepdim=True)
+    c = (a * b).sum(-1, keepdim=True)
+    angle = torch.atan2(s, c)
+    rv = torch.where(s > 1e-8, axis / s.clamp(min=1e-12) * angle, torch.zeros_like(axis))
+    return roma.rotvec_to_rotmat(rv)
+
+
 def slerp_matrices(R0: torch.Tensor, R1: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """Spherical interpolation between rotation matrices; ``t`` broadcasts against the batch shape."""
     q0, q1 = matrix_to_quaternion(R0), matrix_to_quaternion(R1)

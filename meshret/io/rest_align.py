@@ -14,24 +14,11 @@ import torch
 
 from ..kinematics import forward_kinematics
 from ..motion import Motion
+from ..rotations import shortest_arc_rotation
 from ..skeleton import CANONICAL_PARENTS, children_of
 
 #: child whose bone defines a joint's direction where a joint has several children
 MAIN_CHILD = {0: 1, 3: 4}
-
-
-def _min_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(N, 3, 3) rotations taking unit vectors a (N, 3) onto b (N, 3) by the shortest arc."""
-    import roma
-
-    a = torch.nn.functional.normalize(a, dim=-1)
-    b = torch.nn.functional.normalize(b, dim=-1)
-    axis = torch.linalg.cross(a, b, dim=-1)
-    s = axis.norm(dim=-1, keepdim=True)
-    c = (a * b).sum(-1, keepdim=True)
-    angle = torch.atan2(s, c)
-    rv = torch.where(s > 1e-8, axis / s.clamp(min=1e-12) * angle, torch.zeros_like(axis))
-    return roma.rotvec_to_rotmat(rv)
 
 
 def align_rotations(rotations: torch.Tensor, clip_offsets: torch.Tensor, char_offsets: torch.Tensor) -> torch.Tensor:
@@ -43,7 +30,7 @@ def align_rotations(rotations: torch.Tensor, clip_offsets: torch.Tensor, char_of
         if not kids[j]:
             continue
         c = MAIN_CHILD.get(j, kids[j][0])
-        A[j] = _min_rotation(char_offsets[c][None], clip_offsets[c][None])[0]
+        A[j] = shortest_arc_rotation(char_offsets[c][None], clip_offsets[c][None])[0]
     glob, _ = forward_kinematics(rotations, torch.zeros(rotations.shape[0], 3), clip_offsets, CANONICAL_PARENTS)
     new_glob = glob @ A
     local = new_glob.clone()
