@@ -1,7 +1,8 @@
 """The procedural generator: skinned bodies performing contact-rich actions, the embedded default dataset.
 
 Modules, in the order the data flows: :mod:`.sdf` (signed-distance primitives, smooth unions),
-:mod:`.bodies` (body shapes -> skeletons, watertight meshes, skin weights), :mod:`.actions` (the
+:mod:`.shapes` (body proportions, presets), :mod:`.layout` (a shape's joints and primitives),
+:mod:`.bodies` (watertight meshes, skin weights, characters), :mod:`.actions` (the
 action library in body-relative terms), :mod:`.solve` (hand goals -> arm rotations on a body's own
 mesh), :mod:`.synth` (keyframes -> a 30 fps motion), :mod:`.build` (the dataset: every action on
 every body, checked, cached on disk). The training pipeline that reads the dataset is
