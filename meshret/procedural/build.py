@@ -41,7 +41,8 @@ def _generator_version() -> str:
     """The series plus a hash of the generator's own source files: any change to them rebuilds."""
     here = Path(__file__).parent
     h = hashlib.sha1()
-    for mod in ("shapes.py", "layout.py", "bodies.py", "sdf.py", "actions.py", "solve.py", "synth.py", "build.py"):
+    for mod in ("shapes.py", "layout.py", "bodies.py", "sdf.py", "actions.py", "body_model.py", "solve.py", "synth.py",
+                "build.py"):
         f = here / mod
         if f.exists():
             h.update(f.read_bytes())
