@@ -37,10 +37,10 @@ losses:
   adv: {type: adv, weight: 0.0}
   ef: {type: ef, weight: 0.0}
   penetration: {type: penetration, weight: 20.0, margin: 0.5}
-  surface_penetration: {type: surface_penetration, weight: 100.0, margin: 0.5, reach: 4.0}
-  contact: {type: contact, weight: 2.0}
-  hand_placement: {type: hand_placement, weight: 5.0}
-  smooth: {type: smooth, weight: 50.0}
+  surface_penetration: {type: surface_penetration, weight: 60.0, margin: 0.5, reach: 4.0}
+  contact: {type: contact, weight: 6.0}
+  hand_placement: {type: hand_placement, weight: 20.0}
+  smooth: {type: smooth, weight: 200.0}
   ground_truth: {type: ground_truth, weight: 40.0}
 samples: {n_arm: 128, n_body: 448, seed: 0}   # surface samples the push-out term reads
 samples_frame_stride: 2

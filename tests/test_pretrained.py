@@ -59,19 +59,29 @@ def test_bundled_network_beats_copy_on_a_procedural_batch(procedural_batch):
 
 
 def test_retarget_without_ckpt_uses_the_bundled_network(tmp_path, tiny_data_root):
+    """The real CLI on files a user could have: two generated characters written as animated GLBs."""
     import subprocess
     import sys
 
-    from meshret.data.procedural import data_root
+    import meshret
+    from meshret.io.gltf import write_gltf_animation
+    from meshret.procedural.build import data_root, load_index, load_procedural_character, load_procedural_clips
 
     folder = next(data_root().glob("procedural-*"))
-    chars = sorted((folder / "characters").glob("*.pt"))
-    assert len(chars) >= 2
-    # a generated pair written out as meshret's own character files is not a user format; use the
-    # Python API for the motion and the CLI only where files exist
-    from meshret.retarget import Retargeter
-
-    r = Retargeter.pretrained()
-    assert r.task is not None and type(r.task.net).__name__ == "LightRetargeterNet"
-    proc = subprocess.run([sys.executable, "-m", "meshret", "retarget", "--help"], capture_output=True, text=True)
-    assert "pretrained" in proc.stdout
+    names = [c["name"] for c in load_index(folder)["characters"]][:2]
+    src, tgt = (load_procedural_character(folder, n) for n in names)
+    clip = load_procedural_clips(folder, src.name)["clips"][0]
+    motion = meshret.Motion(clip["root"], clip["rotations"], 30.0, list(meshret.CANONICAL_JOINTS), name="clip")
+    write_gltf_animation(tmp_path / "src.glb", src, motion)
+    write_gltf_animation(tmp_path / "tgt.glb", tgt, motion.slice(0, 2))
+    proc = subprocess.run([sys.executable, "-m", "meshret", "retarget", "--motion", str(tmp_path / "src.glb"),
+                           "--target", str(tmp_path / "tgt.glb"), "--out", str(tmp_path / "out.bvh")],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = meshret.load_motion(tmp_path / "out.bvh")
+    assert out.num_frames == motion.num_frames
+    # the bundled network moved the arms: the output is not Copy
+    copy = meshret.Retargeter.copy().retarget(meshret.load_motion(tmp_path / "src.glb"),
+                                              meshret.load_character(tmp_path / "src.glb"),
+                                              meshret.load_character(tmp_path / "tgt.glb"))
+    assert (out.rotations - copy.rotations).abs().max() > 1e-3
