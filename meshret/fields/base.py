@@ -99,12 +99,15 @@ class GroupField:
 class FieldValue(Mapping):
     """A field: an ordered mapping ``group name -> GroupField`` (also as ``.groups``).
 
-    ``columns`` names the P feature columns.
+    ``columns`` names the P feature columns; ``coords`` (S, 3) are the semantic coordinates the pairs'
+    sensor indices refer to (None when unknown; the DMI encoder precomputes per-pair tables from them).
     """
 
-    def __init__(self, groups: "OrderedDict[str, GroupField]", columns: tuple[str, ...]):
+    def __init__(self, groups: "OrderedDict[str, GroupField]", columns: tuple[str, ...],
+                 coords: torch.Tensor | None = None):
         self.groups = groups
         self.columns = tuple(columns)
+        self.coords = coords
 
     def __getitem__(self, name: str) -> GroupField:
         return self.groups[name]
@@ -314,7 +317,7 @@ class PairField:
             sem = _semantics(coords, obs, tgt)
             values = torch.cat([geo, sem], dim=-1).masked_fill_(~ok[..., None], 0.0)
             out[name] = GroupField(values, values[..., :geo.shape[-1]], ok, obs, tgt, sel.near)
-        return FieldValue(out, self.columns)
+        return FieldValue(out, self.columns, coords)
 
     def __call__(self, posed: torch.Tensor, valid: torch.Tensor, coords: torch.Tensor | None = None,
                  parts: torch.Tensor | None = None, height: torch.Tensor | None = None) -> FieldValue:

@@ -49,4 +49,4 @@ def clean_field(field: FieldValue, posed: torch.Tensor, reach: torch.Tensor, mar
         values = g.values.clone()
         values[..., 0] = torch.where(pen, values[..., 0].clamp(min=margin), values[..., 0])
         out[name] = GroupField(values, values[..., : g.vectors.shape[-1]], g.validity, g.observers, g.targets, g.near)
-    return FieldValue(out, field.columns)
+    return FieldValue(out, field.columns, getattr(field, "coords", None))

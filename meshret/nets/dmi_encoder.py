@@ -20,6 +20,28 @@ Memory: the per-sensor stage sees B·T·Σ K_g·M_g points (32 × 30 × 8320 ≈
 sizes), whose activations do not fit a CPU's memory. ``chunk_points`` runs that stage in chunks of
 about that many points, each under activation checkpointing while gradients are on (recomputed in
 the backward pass); ``None`` (default) runs it in one piece.
+
+Speed (``fast=True``, the default; same outputs as the plain arithmetic of ``fast=False`` up to float
+rounding, tested to < 1e-4). The arithmetic is ≈ 2.1 GFLOP per frame at the paper's sizes, almost all
+of it in the per-pair GEMMs (8,320 pairs × 6 layers up to 256 wide); what costs beyond it is memory
+traffic, so the fast path is arranged around that:
+
+* the first layer is split: ``W [geo; sem_i; sem_j] + b = W_geo geo + (W_i sem_i + W_j sem_j + b)``.
+  The semantic bracket depends only on the (observer k, target sensor j) pair id, not on the
+  frame, so it is computed once per forward as a (K_g · S, w_1) table and gathered by the field's
+  ``targets`` indices (with the semantic coordinates of the field's ``coords`` or of the ``coords``
+  argument). Fields without ``targets``/``coords`` (random stand-ins) project the values' own
+  semantic columns pair by pair — the same numbers, just not precomputed;
+* points are processed in cache-sized blocks of about ``block_points`` pairs (pair rows × channels,
+  channels last, so every layer is one (points, C_in) × (C_in, C_out) GEMM), all layers of a block
+  before the next: LayerNorm and ReLU then run on data in cache instead of streaming
+  hundreds of MB per layer;
+* invalid pairs are not computed: observers with no valid pair not at all (their latent is zeros,
+  as the masked pool gives, and the per-frame stage masks them), and within an observer only its
+  valid pairs (observers sorted by valid count, see :func:`_pool_rows`), so the max needs no mask
+  and no masked copy of the activations;
+* without gradients, activations go to two reused buffers (``addmm(out=)``, in-place LayerNorm with
+  its centring folded into the preceding Linear, in-place ReLU): no allocation per block.
 """
 
 from __future__ import annotations
@@ -58,16 +80,24 @@ class DMIEncoder(nn.Module):
         widths: optional explicit PointNet widths (both stages; the last entry is always d_model).
         chunk_points: run the per-sensor stage in checkpointed chunks of about this many points.
         embedding: a :class:`SemanticEmbedding` to share (a new one if None).
+        fast: the blocked, table-gathering evaluation (module docstring); ``False`` runs the plain
+            arithmetic (kept as the reference the fast path is tested and benchmarked against).
+        block_points: pairs per cache block of the fast path (speed only; the output is the same).
 
     Shapes:
-        forward(field: {group: obj with .values (B, T, K_g, M_g, P), .validity (B, T, K_g, M_g)},
-        height (B,)) -> (B, T, d_model)
+        forward(field: {group: obj with .values (B, T, K_g, M_g, P), .validity (B, T, K_g, M_g)
+        [, .observers (K_g,), .targets (B, T, K_g, M_g)]}, height (B,), coords (S, 3) optional)
+        -> (B, T, d_model)
     """
+
+    frame_local = True
+    """Frame t of the output depends on frame t of the field only (no mixing across frames), so a
+    clip's features may be computed once and sliced per window (:mod:`meshret.retarget` relies on it)."""
 
     def __init__(self, d_model: int = 256, layers: int = 6, field_dim: int = 9,
                  groups: Sequence[str] = DMI_GROUPS, scale_by_height: bool | None = None,
                  widths: Sequence[int] | None = None, chunk_points: int | None = None,
-                 embedding: SemanticEmbedding | None = None):
+                 embedding: SemanticEmbedding | None = None, fast: bool = True, block_points: int = 2048):
         super().__init__()
         if field_dim < 7:
             raise ValueError(f"field_dim must be at least 7 (geometric part + 6 semantic coordinates), got {field_dim}")
@@ -76,6 +106,8 @@ class DMIEncoder(nn.Module):
         self.scale_by_height = self.geo_dim == 3 if scale_by_height is None else bool(scale_by_height)
         self.groups = list(groups)
         self.chunk_points = chunk_points
+        self.fast = bool(fast)
+        self.block_points = max(1, int(block_points))
         self.embedding = embedding if embedding is not None else SemanticEmbedding()
         if widths is not None:  # hidden widths are free; the last layer of each stage is d_model
             widths = [*list(widths)[:-1], d_model]
@@ -83,6 +115,30 @@ class DMIEncoder(nn.Module):
         self.per_sensor = nn.ModuleDict({g: PointNet(pair_dim, d_model, layers, widths) for g in self.groups})
         self.per_frame = nn.ModuleDict({g: PointNet(d_model, d_model, layers, widths) for g in self.groups})
         self.out = nn.Linear(d_model * len(self.groups), d_model)
+
+    def flops_per_frame(self, sizes: Mapping[str, tuple[int, int]], split: bool | None = None,
+                        valid: float = 1.0) -> int:
+        """Multiply-add FLOPs (2 per multiply-add) of the Linear layers for one frame.
+
+        Args:
+            sizes: ``{group: (K_g, M_g)}`` observers and pair slots of every group.
+            split: the first layer split (the semantic part gathered from the per-forward table, so only
+                its ``F``-wide geometric part is multiplied per pair; default: ``self.fast``).
+            valid: fraction of the pairs computed (the fast path skips invalid pairs; 1.0 = all).
+
+        LayerNorm, ReLU, the max-pool, the gathers and the per-forward table (K_g · S · w_1 adds) are
+        not counted: they are memory traffic, not arithmetic.
+        """
+        split = self.fast if split is None else split
+        total = 0
+        for g in self.groups:
+            K, M = sizes[g]
+            sensor = [m for m in self.per_sensor[g].mlp if isinstance(m, nn.Linear)]
+            dims = [(self.geo_dim if split and i == 0 else m.in_features, m.out_features) for i, m in enumerate(sensor)]
+            total += round(2 * K * M * valid * sum(a * b for a, b in dims))
+            frame = [m for m in self.per_frame[g].mlp if isinstance(m, nn.Linear)]
+            total += 2 * K * sum(m.in_features * m.out_features for m in frame)
+        return total + 2 * self.out.in_features * self.out.out_features
 
     def pair_features(self, values: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
         """(..., M, P), (...,) per-observer scale -> (..., M, P - 6 + 22) point features."""
@@ -101,14 +157,49 @@ class DMIEncoder(nn.Module):
         values = values.masked_fill(~valid.unsqueeze(-1), 0.0)  # garbage (NaN) in invalid pairs is dropped
         return encoder(self.pair_features(values, scale), valid)
 
-    def encode_group(self, name: str, values: torch.Tensor, valid: torch.Tensor, height: torch.Tensor) -> torch.Tensor:
-        """(B, T, K, M, P), (B, T, K, M), (B,) -> (B, T, d_model)."""
+    def semantic_table(self, name: str, coords: torch.Tensor, observers: torch.Tensor) -> torch.Tensor:
+        """(K · S, w_1) first-layer projection of the semantic part of every (observer k, sensor j) pair.
+
+        ``table[k · S + j] = W_i sem(observers[k]) + W_j sem(j) + b`` with ``sem = [embed(b), l, cos φ,
+        sin φ]`` and ``W_i`` / ``W_j`` the first layer's columns of the observer's / target's features.
+        """
+        lin = self.per_sensor[name].mlp[0]
+        F, E = self.geo_dim, self.embedding.out_dim - 3
+        base = F + 2 * E
+        obs_cols = [*range(F, F + E), base, base + 2, base + 4]
+        tgt_cols = [*range(F + E, F + 2 * E), base + 1, base + 3, base + 5]
+        coords = coords.to(lin.weight)
+        sem = self.embedding(coords[:, 0], coords[:, 1], coords[:, 2])  # (S, E + 3)
+        w_obs = lin.weight[:, obs_cols]
+        w_tgt = lin.weight[:, tgt_cols]
+        a = sem.index_select(0, observers.to(sem.device)) @ w_obs.t()  # (K, w_1)
+        c = torch.addmm(lin.bias, sem, w_tgt.t())  # (S, w_1)
+        return (a[:, None, :] + c[None, :, :]).reshape(-1, lin.out_features)
+
+    def encode_group(self, name: str, values: torch.Tensor, valid: torch.Tensor, height: torch.Tensor, *,
+                     observers: torch.Tensor | None = None, targets: torch.Tensor | None = None,
+                     coords: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, T, K, M, P), (B, T, K, M), (B,) -> (B, T, d_model).
+
+        ``observers`` (K,), ``targets`` (B, T, K, M) sensor indices and ``coords`` (S, 3) let the fast
+        path gather the semantic projection from :meth:`semantic_table`.
+        """
         if values.shape[-1] != self.field_dim:
             raise InvalidValueError(
                 f"DMI encoder: group {name!r} has field values with P = {values.shape[-1]}, "
                 f"the encoder was built with field_dim = {self.field_dim}")
-        B, T, K, M, P = values.shape
         valid = valid.bool()
+        if self.fast:
+            h = self._sensor_latents_fast(name, values, valid, height, observers, targets, coords)
+            B, T, K = valid.shape[:3]
+            frame = self.per_frame[name]
+            flat = h.reshape(B * T * K, -1)
+            ws = None if torch.is_grad_enabled() else _Workspace()
+            plan = None if ws is None else _plan(frame.mlp)
+            pooled = _pool_rows(lambda idx: _mlp(frame.mlp, flat.index_select(0, idx), ws, plan, first=1),
+                                valid.any(-1).reshape(B * T, K), frame.d_model, self.block_points, dtype=h.dtype)
+            return pooled.reshape(B, T, -1)
+        B, T, K, M, P = values.shape
         scale = height.to(values.dtype).reshape(B, 1, 1).expand(B, T, K)
         fn = functools.partial(self._sensor_latent, self.per_sensor[name])
         if self.chunk_points is None:
@@ -126,11 +217,193 @@ class DMIEncoder(nn.Module):
             h = torch.cat(parts, 0).reshape(B, T, K, -1)
         return self.per_frame[name](h, valid.any(-1))
 
-    def forward(self, field: Mapping, height: torch.Tensor) -> torch.Tensor:
+    def _sensor_latents_fast(self, name, values, valid, height, observers, targets, coords) -> torch.Tensor:
+        """(B, T, K, M, P) -> (B, T, K, d_model) per-sensor latents, blocked (module docstring)."""
+        B, T, K, M, P = values.shape
+        enc = self.per_sensor[name]
+        Fg = self.geo_dim
+        v = values.reshape(B * T * K * M, P)
+        per_point = T * K * M  # points per batch element: point index // per_point = b
+        scale = height.to(values.dtype).reshape(B)
+        use_table = observers is not None and targets is not None and coords is not None
+        ws = None if torch.is_grad_enabled() else _Workspace()
+        if use_table:
+            S = coords.shape[0]
+            table = self.semantic_table(name, coords, observers)
+            tgt = targets.reshape(-1).to(values.device)
+            w_geo = enc.mlp[0].weight[:, :Fg].t()
+            geo_all = v[:, :Fg]
+            plan = None
+            if ws is not None:
+                centred = len(enc.mlp) > 1 and _is_norm(enc.mlp[1])
+                if centred:  # the first LayerNorm's centring folded into the table and W_geo (see _plan)
+                    table = table - table.mean(-1, keepdim=True)
+                    w_geo = w_geo - w_geo.mean(-1, keepdim=True)
+                plan = _plan(enc.mlp[1:], centered=centred)
+
+            def points(idx):
+                geo = geo_all.index_select(0, idx)
+                if self.scale_by_height:
+                    geo = geo / scale.index_select(0, idx // per_point)[:, None]
+                row = (idx // M) % K * S + tgt.index_select(0, idx)
+                if ws is None:
+                    h = torch.addmm(table.index_select(0, row), geo, w_geo)
+                else:  # into a reused buffer: no fresh pages per block
+                    h = torch.index_select(table, 0, row, out=ws.buffer(0, idx.shape[0], table.shape[1], table))
+                    h = torch.addmm(h, geo, w_geo, out=h)
+                return _mlp(enc.mlp[1:], h, ws, plan, first=0)
+        else:
+            plan = None if ws is None else _plan(enc.mlp)
+
+            def points(idx):
+                x = self.pair_features(v.index_select(0, idx)[:, None, :], scale.index_select(0, idx // per_point))
+                return _mlp(enc.mlp, x[:, 0], ws, plan, first=1)
+        chunk = None if self.chunk_points is None or not torch.is_grad_enabled() else self.chunk_points
+        out = _pool_rows(points, valid.reshape(B * T * K, M), enc.d_model, self.block_points, chunk, values.dtype)
+        return out.reshape(B, T, K, -1)
+
+    def forward(self, field: Mapping, height: torch.Tensor, coords: torch.Tensor | None = None) -> torch.Tensor:
         missing = [g for g in self.groups if g not in field]
         if missing:
             raise InvalidValueError(
                 f"DMI encoder: the field has no group(s) {missing}; it has {list(field)}")
-        latents = [self.encode_group(g, field_part(field[g], "values"), field_part(field[g], "validity"), height)
-                   for g in self.groups]
+        if coords is None:
+            coords = getattr(field, "coords", None)
+        latents = []
+        for g in self.groups:
+            part = field[g]
+            ids = {}
+            if not isinstance(part, Mapping):
+                ids = {"observers": getattr(part, "observers", None), "targets": getattr(part, "targets", None)}
+            latents.append(self.encode_group(g, field_part(part, "values"), field_part(part, "validity"), height,
+                                             coords=coords, **ids))
         return self.out(torch.cat(latents, dim=-1))
+
+
+def _pool_rows(points, mask: torch.Tensor, width: int, block_points: int, chunk_points: int | None = None,
+               dtype: torch.dtype = torch.float32):
+    """Max over each row's valid points of ``points(index)``, in blocks; zeros for rows with none.
+
+    Args:
+        points: ``(n,) long flat point indices (row · M + slot) -> (n, width)`` point features.
+        mask: (R, M) bool validity of the points.
+        width: feature width.
+        block_points: about this many points per call of ``points`` (cache blocking).
+        chunk_points: with gradients on, run the blocks in checkpointed chunks of about this many points.
+        dtype: of the zeros returned when no row has a valid point.
+
+    Returns:
+        (R, width). Only valid points are computed: rows are taken in order of decreasing valid count,
+        each row's valid slots first, and a block of rows evaluates as many slots as its fullest row
+        has (a shorter row repeats its first valid slot there, which leaves its max unchanged). Rows
+        with no valid point are never computed. No masked copy of the activations is made.
+    """
+    R, M = mask.shape
+    counts = mask.sum(-1)
+    rows = counts.nonzero().squeeze(1)
+    if rows.numel() == 0:
+        return torch.zeros(R, width, dtype=dtype, device=mask.device)
+    rows = rows.index_select(0, torch.argsort(counts.index_select(0, rows), descending=True, stable=True))
+    cnt = counts.index_select(0, rows)
+    order = torch.argsort((~mask.index_select(0, rows)).to(torch.uint8), dim=-1, stable=True)  # valid slots first
+    slots = torch.where(torch.arange(M, device=mask.device) < cnt[:, None], order, order[:, :1])
+    flat = rows[:, None] * M + slots  # (n, M) point indices
+
+    def run(flat_rows, cnt_rows):
+        sizes, out, i = cnt_rows.tolist(), [], 0
+        while i < len(sizes):
+            m = sizes[i]  # the fullest row of this block (rows are sorted)
+            step = max(1, block_points // m)
+            out.append(points(flat_rows[i:i + step, :m].reshape(-1)).reshape(-1, m, width).amax(1))
+            i += step
+        return torch.cat(out, 0)
+
+    if chunk_points is None:
+        pooled = run(flat, cnt)
+    else:
+        step = max(1, chunk_points // max(M, 1))
+        pooled = torch.cat([checkpoint(run, flat[i:i + step], cnt[i:i + step], use_reentrant=False)
+                            for i in range(0, rows.numel(), step)], 0)
+    return pooled.new_zeros((R, width)).index_copy(0, rows, pooled)
+
+
+class _Workspace:
+    """Reused activation buffers for the no-grad path: two ping-pong flat buffers (a block's layers
+    alternate between them), grown on demand. Fresh tensors per block would be fresh pages from the OS
+    each time (glibc returns large freed blocks), which measured as costly as the GEMMs themselves."""
+
+    def __init__(self):
+        self._flat: dict[int, torch.Tensor] = {}
+
+    def buffer(self, slot: int, n: int, c: int, like: torch.Tensor | None = None) -> torch.Tensor:
+        """A contiguous (n, c) view of buffer ``slot`` (0 or 1)."""
+        flat = self._flat.get(slot)
+        if flat is None or flat.numel() < n * c:
+            kw = {"dtype": like.dtype, "device": like.device} if like is not None else {}
+            flat = self._flat[slot] = torch.empty(n * c, **kw)
+        return flat[:n * c].view(n, c)
+
+
+def _is_norm(m) -> bool:
+    return isinstance(m, nn.LayerNorm) and len(m.normalized_shape) == 1
+
+
+def _plan(mods, centered: bool = False) -> list[tuple]:
+    """The no-grad plan of a ``Linear`` / ``LayerNorm`` / ``ReLU`` stack.
+
+    A LayerNorm's centring is folded into the Linear before it: ``(W - mean_rows W) x + (b - mean b)``
+    is ``y - mean(y)`` in exact arithmetic, so the norm only needs ``|y_c|`` (one read) instead of a
+    mean and a subtraction pass. ``centered``: the input of a leading LayerNorm is already centred
+    (the caller folded it, as the semantic table does).
+    """
+    mods = list(mods)
+    plan: list[tuple] = []
+    for i, m in enumerate(mods):
+        nxt = mods[i + 1] if i + 1 < len(mods) else None
+        if isinstance(m, nn.Linear):
+            w = m.weight
+            b = m.bias if m.bias is not None else w.new_zeros(w.shape[0])
+            if _is_norm(nxt):
+                w, b = w - w.mean(0, keepdim=True), b - b.mean()
+            plan.append(("linear", w.t(), b))
+        elif _is_norm(m):
+            prev = mods[i - 1] if i > 0 else None
+            plan.append(("norm", m, isinstance(prev, nn.Linear) or (i == 0 and centered)))
+        elif isinstance(m, nn.ReLU):
+            plan.append(("relu",))
+        else:
+            plan.append(("module", m))
+    return plan
+
+
+def _mlp(mods, h: torch.Tensor, ws: _Workspace | None, plan: list[tuple] | None = None, first: int = 0) -> torch.Tensor:
+    """A PointNet MLP (``Linear``, ``LayerNorm``, ``ReLU`` modules) on (n, C_in) points -> (n, C_out).
+
+    ``ws`` None: the modules themselves (autograd). With a workspace (no grad): the same arithmetic
+    (:func:`_plan`, default ``_plan(mods)``) into reused buffers, ``addmm(..., out=)`` and in-place
+    norm / ReLU; ``first`` is the buffer slot ``h`` already occupies (the first layer writes to the other).
+    """
+    if ws is None:
+        for m in mods:
+            h = m(h)
+        return h
+    slot = first
+    for step in (plan if plan is not None else _plan(mods)):
+        kind = step[0]
+        if kind == "linear":
+            slot = 1 - slot
+            _, wt, b = step
+            h = torch.addmm(b, h, wt, out=ws.buffer(slot, h.shape[0], wt.shape[1], h))
+        elif kind == "norm":
+            _, m, centered = step
+            if not centered:
+                h.sub_(h.mean(-1, keepdim=True))
+            rstd = torch.linalg.vector_norm(h, 2, -1, keepdim=True).square_().div_(h.shape[-1]).add_(m.eps).rsqrt_()
+            h.mul_(rstd)
+            if m.weight is not None:
+                torch.addcmul(m.bias, h, m.weight, out=h) if m.bias is not None else h.mul_(m.weight)
+        elif kind == "relu":
+            h.clamp_min_(0.0)
+        else:
+            h = step[1](h)
+    return h
