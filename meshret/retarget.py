@@ -103,9 +103,26 @@ class Retargeter:
             starts.append(T - self.window)
         return starts
 
+    batched = True
+    """Run the network on all windows at once, the clip's source features computed once (``_network``);
+    False: one window at a time through :meth:`MeshRetTask.retarget` (the reference path)."""
+    window_batch = 64
+    """Windows per forward pass of the transformer on the batched path."""
+    segment = 150
+    """Frames per piece when the batched path computes the source field of a whole clip (memory only)."""
+
     @torch.no_grad()
-    def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank) -> torch.Tensor:
-        """(T, 22, 6) network output for the whole clip by overlapping windows."""
+    def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank,
+                 batched: bool | None = None) -> torch.Tensor:
+        """(T, 22, 6) network output for the whole clip by overlapping windows, cross-faded.
+
+        Args:
+            q: (T, 22, 6) source local rotations at 30 fps; root: (T, 3) cm.
+            bank: the source (index 0) and the target (index 1).
+            batched: default :attr:`batched`. True: every window goes through one batched forward pass
+                (:meth:`_window_outputs`); False: the windows one by one through ``task.retarget``.
+                Both give the same windows (tested), so the cross-faded result is the same.
+        """
         T = q.shape[0]
         W = min(self.window, T)
         src = {k: v for k, v in bank.select(torch.tensor([0])).items()}
@@ -118,16 +135,71 @@ class Retargeter:
             ramp[: self.overlap] = r
             ramp[-self.overlap:] = r.flip(0)
         starts = self._windows(T)
+        if self.batched if batched is None else batched:
+            outs = self._window_outputs(q, root, src, tgt, starts, W)
+        else:
+            outs = [self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt)[0]["q"][0] for s in starts]
         for i, s in enumerate(starts):
-            out, *_ = self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt)
             w = ramp.clone()
             if i == 0:
                 w[: self.overlap] = 1.0
             if i == len(starts) - 1:
                 w[-self.overlap:] = 1.0
-            acc[s:s + W] += out["q"][0] * w[:, None, None]
+            acc[s:s + W] += outs[i] * w[:, None, None]
             wsum[s:s + W] += w[:, None, None]
         return matrix_to_6d(rotation_6d_to_matrix(acc / wsum))
+
+    def _window_outputs(self, q, root, src: dict, tgt: dict, starts: list[int], W: int) -> torch.Tensor:
+        """(n_windows, W, 22, 6) network outputs of the windows ``q[s:s + W]``, batched.
+
+        With the paper's wiring (:class:`~meshret.nets.retargeter.MeshRetNet` and a DMI encoder whose
+        frames are independent, ``frame_local``), nothing is computed twice: the source's sensor FK,
+        pair field and DMI features once for the clip (frames are independent in all three), the
+        geometry latents once per character, and only the motion encoder (its root velocity restarts
+        at each window's first frame) and the transformer per window. Any other network gets the
+        windows stacked into batches of :attr:`window_batch` through ``task.retarget``.
+        """
+        from .nets.retargeter import MeshRetNet
+
+        task, net = self.task, self.task.net
+        idx = torch.tensor(starts)[:, None] + torch.arange(W)  # (n, W) frame of each window slot
+        qw, rw = q[idx], root[idx]
+        n, step = len(starts), max(1, int(self.window_batch))
+        one = lambda d, k: {key: v.expand(k, *v.shape[1:]) for key, v in d.items()}  # noqa: E731
+        if type(net).forward is not MeshRetNet.forward or not getattr(net.dmi, "frame_local", False):
+            return torch.cat([task.retarget(qw[i:i + step], rw[i:i + step], one(src, len(qw[i:i + step])),
+                                            one(tgt, len(qw[i:i + step])))[0]["q"] for i in range(0, n, step)])
+        h_field = self._clip_field_features(q, root, src, tgt)  # (T, d)
+        h_geo_src = net.geometry(src["sensors"], src["sensor_valid"], task.coords, task.parts, src["height"])
+        h_geo_tgt = net.geometry(tgt["sensors"], tgt["sensor_valid"], task.coords, task.parts, tgt["height"])
+        outs = []
+        for i in range(0, n, step):
+            qi, ri, k = qw[i:i + step], rw[i:i + step], len(qw[i:i + step])
+            h_motion = net.motion(qi, ri, src["height"].expand(k))
+            outs.append(net.transformer(h_field[idx[i:i + step]], h_geo_tgt.expand(k, -1), h_motion,
+                                        h_geo_src.expand(k, -1), qi))
+        return torch.cat(outs)
+
+    def _clip_field_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
+        """(T, d) DMI features of the whole clip (what ``task.retarget`` feeds the DMI encoder, per frame),
+        in pieces of :attr:`segment` frames."""
+        from .sensors import pose_sensors
+        from .skeleton import CANONICAL_PARENTS
+
+        task = self.task
+        field = task.field
+        parts = []
+        for a in range(0, q.shape[0], max(1, int(self.segment))):
+            qs, rs = q[None, a:a + self.segment], root[None, a:a + self.segment]
+            posed = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(qs), rs,
+                                 src["offsets"], CANONICAL_PARENTS)
+            selection = field.select(posed, src["sensor_valid"], task.parts)
+            f = field.compute(posed, selection, src["sensor_valid"], tgt["sensor_valid"], task.coords,
+                              height=src["height"])
+            if hasattr(field, "clean_source"):
+                f = field.clean_source(f, posed, src["arm_radius"])
+            parts.append(task.net.dmi(f, src["height"])[0])
+        return torch.cat(parts)
 
     def retarget(self, motion: Motion, source, target, refine: int = 0, refine_options: dict | None = None,
                  progress: bool = False) -> Motion:
