@@ -1,11 +1,19 @@
-"""Seconds per training step of the full recipe (batch 32, 30 frames) beside quickstart, on this CPU.
+"""Seconds per training step of recipes (batch 32, 30 frames), side by side, on this CPU.
 
-    python benchmarks/bench_train_step.py [--repeats 2] [--threads 2] [--recipes meshret quickstart]
+    python benchmarks/bench_train_step.py [--recipe pretrained meshret] [--repeats 2] [--threads 2]
+                                          [--plain]
+
+``--recipe`` (alias ``--recipes``) defaults to the shipped recipe ``pretrained`` and the paper's
+``meshret``; a recipe that does not exist is reported and skipped. ``--plain`` adds, for every recipe
+whose DMI encoder has one, a row with the encoder's plain arithmetic (``DMIEncoder.fast = False``, the
+code before the fast path) on the same batches.
 
 A step is what ``MeshRetTask.training_step`` does: sensor FK of the source, pair selection, D_A, the
 network, sensor FK of the prediction, D̂_B, the losses, the generator backward and step, and the
 discriminator step. Data comes from the tiny procedural dataset (built once into $MESHRET_DATA).
-Reports the median over ``--repeats`` steps after ``--warmup`` untimed steps, side by side in one run.
+Reports the median over ``--repeats`` steps after ``--warmup`` untimed steps (wall seconds, and the
+process's CPU seconds, which a busy machine disturbs less), side by side in one run, with the load
+average. Threads: ``torch.set_num_threads(--threads)``; OMP_WAIT_POLICY is PASSIVE.
 """
 
 from __future__ import annotations
@@ -20,7 +28,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import torch  # noqa: E402
 
 
-def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1) -> list[float]:
+def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1, plain: bool = False):
+    """(wall seconds, CPU seconds) of ``repeats`` training steps."""
     from meshret.config import load_recipe, to_plain
     from meshret.losses.adversarial import discriminator_loss
     from meshret.task import MeshRetTask
@@ -32,12 +41,14 @@ def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1) ->
     dm = make_datamodule(recipe)
     dm.setup()
     task = MeshRetTask(recipe, bank=dm.bank)
+    if plain:
+        task.net.dmi.fast = False
     opt_g, opt_d = task.configure_optimizers()
     it = iter(dm.train_dataloader())
-    times = []
+    times, cpu = [], []
     for i in range(repeats + warmup):
         b = next(it)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ctx = task.loss_context(b)
         total, _ = task.losses(ctx)
         opt_g.zero_grad()
@@ -49,28 +60,46 @@ def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1) ->
         opt_d.step()
         if i >= warmup:
             times.append(time.perf_counter() - t0)
-    return times
+            cpu.append(time.process_time() - c0)
+    return times, cpu
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--warmup", type=int, default=1, help="untimed steps first (0 for the slow full recipe)")
-    ap.add_argument("--recipes", nargs="+", default=["quickstart", "meshret"])
-    args = ap.parse_args()
+    ap.add_argument("--recipe", "--recipes", dest="recipes", nargs="+", default=["pretrained", "meshret"])
+    ap.add_argument("--plain", action="store_true", help="also time the DMI encoder's plain arithmetic")
+    args = ap.parse_args(argv)
+    from meshret.config import recipe_path
+    from meshret.errors import MeshretError
+
     torch.set_num_threads(args.threads)
+    print(f"threads {torch.get_num_threads()}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}, "
+          f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
     rows = []
     for name in args.recipes:
-        t = step_seconds(name, args.repeats, args.batch, args.warmup)
-        rows.append((name, statistics.median(t), t))
-        print(f"{name:<12} batch {args.batch} x 30 frames: median {statistics.median(t):8.2f} s/step  ({', '.join(f'{x:.2f}' for x in t)})",
-              flush=True)
+        try:
+            recipe_path(name)
+        except MeshretError as exc:
+            print(f"{name}: skipped ({exc})")
+            continue
+        for plain in ((False, True) if args.plain else (False,)):
+            try:
+                t, c = step_seconds(name, args.repeats, args.batch, args.warmup, plain)
+            except AttributeError:  # no DMI encoder with a plain path
+                continue
+            label = name + (" (plain encoder)" if plain else "")
+            rows.append((label, statistics.median(t), t))
+            print(f"{label:<26} batch {args.batch} x 30 frames: median {statistics.median(t):8.2f} s/step, "
+                  f"CPU {statistics.median(c):8.2f} s  ({', '.join(f'{x:.2f}' for x in t)}; "
+                  f"load {os.getloadavg()[0]:.1f})", flush=True)
     if len(rows) > 1:
         base = rows[0][1]
         for name, med, _ in rows[1:]:
-            print(f"{name} / {rows[0][0]} = {med / base:.1f}x")
+            print(f"{name} / {rows[0][0]} = {med / base:.2f}x")
 
 
 if __name__ == "__main__":
