@@ -65,7 +65,8 @@ def load_pair(seconds: float):
     skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -aa[..., 2], aa[..., 1], -aa[..., 0]
     R = torch.linalg.matrix_exp(skew - skew.transpose(-1, -2))
     root = torch.stack([10 * t[:, 0, 0], 90 + 3 * torch.sin(t[:, 0, 0]), 0 * t[:, 0, 0]], -1)
-    return Motion(root, matrix_to_6d(R), 30.0, name="synthetic"), src, tgt, f"procedural pair, synthetic clip ({T} frames)"
+    motion = Motion(root, matrix_to_6d(R), 30.0, name="synthetic")
+    return motion, src, tgt, f"procedural pair, synthetic clip ({T} frames)"
 
 
 def make_task(recipe: str):
@@ -113,7 +114,8 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
             rows.append({"recipe": recipe, "threads": n, "path": path, "frames": frames30, "median_s": med,
                          "fps": frames30 / med, "cpu_s": med_cpu, "times_s": [round(x, 2) for x in times],
                          "load": round(os.getloadavg()[0], 1)})
-            print(f"  {n} thread(s) {path:>3}: median {med:7.2f} s = {frames30 / med:7.1f} frames/s; CPU {med_cpu:7.2f} s "
+            print(f"  {n} thread(s) {path:>3}: median {med:7.2f} s = {frames30 / med:7.1f} frames/s; "
+                  f"CPU {med_cpu:7.2f} s "
                   f"({', '.join(f'{x:.1f}' for x in times)}; load {os.getloadavg()[0]:.1f})", flush=True)
         if len(paths) == 2:
             old, new = (x for x in rows[-2:])
@@ -175,7 +177,8 @@ def bench_gflops(threads: list[int], repeats: int, frames: int) -> list[dict]:
         for path in ("old", "new"):
             gf = flops[path] * frames / med[path][0] / 1e9
             rows.append({"threads": n, "path": path, "gflops": gf, "frames_per_s": frames / med[path][0],
-                         "matmul_gflops": mm, "ratio": gf / mm, "cpu_s": med[path][1], "load": round(os.getloadavg()[0], 1)})
+                         "matmul_gflops": mm, "ratio": gf / mm, "cpu_s": med[path][1],
+                         "load": round(os.getloadavg()[0], 1)})
             line += f"; encoder {path} {gf:6.1f} GFLOP/s = {gf / mm:4.0%} of it ({frames / med[path][0]:5.1f} frames/s)"
         print(line + f"; load {os.getloadavg()[0]:.1f}", flush=True)
     return rows

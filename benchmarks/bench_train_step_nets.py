@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import sys
 import time
@@ -94,12 +95,14 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--warmup", type=int, default=0)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--plain", action="store_true", help="the DMI encoder's plain arithmetic (fast=False)")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
 
     net = MeshRetNet(d_model=a.d_model, layers=a.layers, heads=a.heads, ff=a.ff, pointnet_layers=a.pointnet_layers,
                      chunk_points=a.chunk_points or None).to(a.device)
+    net.dmi.fast = not a.plain
     disc = TemporalConvDiscriminator().to(a.device)
     losses = LossSet({"rec": 1, "adv": 1, "ef": 1})
     params = {"total": count(net), **{n: count(m) for n, m in net.named_children()}, "discriminator": count(disc)}
@@ -139,6 +142,8 @@ def main(argv=None):
         "generator_times_s": [round(t, 3) for t in times_g],
         "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
         "batch": a.batch, "frames": a.frames, "params": params["total"], "device": a.device,
+        "dmi_encoder": "plain" if a.plain else "fast", "threads": torch.get_num_threads(),
+        "load": round(os.getloadavg()[0], 1),
     }
     if a.device.startswith("cuda"):
         result["peak_cuda_gib"] = torch.cuda.max_memory_allocated() / 2**30
