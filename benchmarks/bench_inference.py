@@ -51,7 +51,7 @@ def load_pair(seconds: float):
         m = meshret.load_motion(clip)
         m = m.slice(0, min(m.num_frames, int(round(seconds * m.fps))))
         return m, src, tgt, f"Mixamo House Dancing ({m.num_frames} frames at {m.fps:g} fps), Mousey -> Warrok"
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
     from meshret.motion import Motion
     from meshret.rotations import matrix_to_6d
 

@@ -22,7 +22,7 @@ TINY = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "m
 
 @pytest.fixture(scope="module")
 def pair_bank():
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     a = make_character("average", seed=0, name="a", resolution=40)
     b = make_character("cartoon", seed=1, name="b", resolution=40)
