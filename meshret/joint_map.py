@@ -6,26 +6,64 @@ Bandai Namco (``Chest``, ``UpperArm_L``, ``LowerArm_L``, ``UpperLeg_L`` …) and
 ``abdomen``, ``chest``, ``lShldr``, ``lForeArm``, ``lThigh``, ``lShin`` …). A user mapping file
 (YAML or JSON, ``{canonical_name: rig_name}``) overrides the automatic choice.
 
-Joints outside the canonical set fold into their nearest mapped ancestor (their skin weights add to
-it, their rotations are absorbed). A rig that lacks ``Spine1`` or ``Spine2`` (Bandai, DAZ) gets a
-*virtual* joint half way along the spine with an identity local rotation, which reproduces the rig's
-poses exactly. Any other missing joint is an error that lists the missing joints and the names found.
+Joints outside the canonical set (twist bones, a ``Pelvis``, ``Neck1``, fingers) fold into their nearest
+mapped ancestor (their skin weights add to it, their rotations are absorbed).
+
+A canonical joint the rig lacks is *synthesised*: it gets an identity local rotation (so it reproduces
+the rig's poses exactly: its children move as they did) and a fixed rest position, by one rule per
+joint (:data:`SYNTHESIS_RULES`):
+
+* middle joints (``Spine``, ``Spine1``, ``Spine2``, ``Neck``, ``LeftShoulder``, ``RightShoulder``): the
+  missing joints of a chain are spread evenly on the segment between the nearest joint above them and
+  the nearest joint below them on the chain (Hips → Spine → Spine1 → Spine2 → Neck → Head;
+  Spine2 → Shoulder → Arm). A rig with ``hip, abdomen, chest, neck, head`` gets ``Spine1`` half way
+  between ``abdomen`` and ``chest``;
+* leaves (``LeftToeBase``, ``RightToeBase``): the foot's position plus :data:`TOE_FRACTION` × the shin
+  length along the rig's forward axis and as much downwards (45° down the foot's forward axis; the ten
+  shared Mixamo characters measure 0.38–0.95 × shin, 33–60° down). The forward axis is ``left × up``
+  from the rig's hips and shoulders (+Z for Mixamo).
+
+Mapping reports the synthesised joints in *one* :class:`JointMapWarning` line. Only a rig without the
+joints that carry the motion (:data:`REQUIRED`: hips, head, both upper arms, forearms, hands, thighs,
+shins and feet) is refused, with the list of what is missing and how to pass a mapping file.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from .errors import JointMappingError
 from .skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS
 
-#: Canonical joints that may be missing from a rig and are then synthesised half way along the chain.
-VIRTUAL_OK = ("Spine1", "Spine2")
+#: Canonical joints a rig must have: the ones that carry the motion. Every other one can be synthesised.
+REQUIRED = ("Hips", "Head", *(f"{s}{j}" for s in ("Left", "Right")
+                              for j in ("Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot")))
+
+#: The rule that places each synthesisable joint (identity local rotation for all of them).
+SYNTHESIS_RULES: dict[str, str] = {
+    **{j: "spread evenly along the spine chain Hips-Spine-Spine1-Spine2-Neck-Head"
+       for j in ("Spine", "Spine1", "Spine2", "Neck")},
+    **{f"{s}Shoulder": f"spread evenly between Spine2 and {s}Arm" for s in ("Left", "Right")},
+    **{f"{s}ToeBase": f"{s}Foot + 0.4 x shin length forward and down (45 deg)" for s in ("Left", "Right")},
+}
+
+#: Distance of a synthesised toe from the foot, forward and down each, as a fraction of the shin length.
+TOE_FRACTION = 0.4
+
+#: Canonical joints whose chain continues in the next canonical index (spine and shoulder chains).
+_CHAIN_NEXT = {0: 1, 1: 2, 2: 3, 3: 4, 4: 5, 14: 15, 18: 19}
 
 _SIDES = {"Left": ("left", "l"), "Right": ("right", "r")}
+
+
+class JointMapWarning(UserWarning):
+    """A rig mapped with synthesised joints (one warning per rig, listing them)."""
 
 
 def normalize_name(name: str) -> str:
@@ -106,10 +144,22 @@ class JointMap:
     scheme: str
 
     def describe(self) -> list[tuple[str, str]]:
-        """(canonical, rig name or ``<virtual>``) for every canonical joint."""
+        """(canonical, rig name or ``<synthesised: rule>``) for every canonical joint."""
         return [
-            (c, self.rig_names[s] if s is not None else "<virtual>") for c, s in zip(CANONICAL_JOINTS, self.source)
+            (c, self.rig_names[s] if s is not None else f"<synthesised: {SYNTHESIS_RULES.get(c, 'identity')}>")
+            for c, s in zip(CANONICAL_JOINTS, self.source)
         ]
+
+    @property
+    def synthesised(self) -> list[str]:
+        """Canonical joints the rig lacks (identity local rotation, rest position by :data:`SYNTHESIS_RULES`)."""
+        return [c for c, s in zip(CANONICAL_JOINTS, self.source) if s is None]
+
+    @property
+    def folded(self) -> dict[str, str]:
+        """Rig joints outside the canonical set -> the canonical joint they fold into."""
+        mapped = {s for s in self.source if s is not None}
+        return {n: CANONICAL_JOINTS[f] for j, (n, f) in enumerate(zip(self.rig_names, self.fold)) if j not in mapped}
 
     def to_dict(self) -> dict:
         return {"rig_names": self.rig_names, "source": self.source, "fold": self.fold, "scheme": self.scheme}
@@ -120,21 +170,44 @@ class JointMap:
 
 
 def load_mapping_file(path) -> dict[str, str]:
-    """Read a user mapping ``{canonical: rig_name}`` from YAML or JSON."""
-    path = Path(path)
-    text = path.read_text()
-    if path.suffix.lower() == ".json":
-        data = json.loads(text)
-    else:
-        from omegaconf import OmegaConf
+    """Read a user mapping from YAML or JSON: ``{their_name: canonical_name}`` (``{canonical: theirs}`` also read).
 
-        data = OmegaConf.to_container(OmegaConf.create(text))
+    Returns:
+        ``{canonical_name: rig_name}``. Each entry is read in the direction that names a canonical joint.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise JointMappingError(f"{path}: cannot read the joint mapping file ({exc.strerror or exc})") from None
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            from omegaconf import OmegaConf
+
+            data = OmegaConf.to_container(OmegaConf.create(text))
+    except Exception as exc:  # noqa: BLE001 - any parser error is the file's fault
+        raise JointMappingError(f"{path}: not a JSON/YAML joint mapping ({type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
     if not isinstance(data, dict):
-        raise JointMappingError(f"{path}: a joint mapping file must hold {{canonical_name: rig_name}}")
-    unknown = [k for k in data if k not in CANONICAL_JOINTS]
-    if unknown:
-        raise JointMappingError(f"{path}: unknown canonical joints {unknown}; canonical are {list(CANONICAL_JOINTS)}")
-    return {str(k): str(v) for k, v in data.items()}
+        raise JointMappingError(f"{path}: a joint mapping file must hold {{their_name: canonical_name}}")
+    return normalize_mapping(data, where=str(path))
+
+
+def normalize_mapping(data: dict, where: str = "mapping") -> dict[str, str]:
+    """``{their_name: canonical}`` or ``{canonical: their_name}`` entries as ``{canonical: their_name}``."""
+    out: dict[str, str] = {}
+    for k, v in data.items():
+        k, v = str(k), str(v)
+        if v in CANONICAL_JOINTS:
+            out[v] = k
+        elif k in CANONICAL_JOINTS:
+            out[k] = v
+        else:
+            raise JointMappingError(f"{where}: entry {k!r}: {v!r} names no canonical joint; expected "
+                                    f"{{their_name: canonical_name}} with canonical names {list(CANONICAL_JOINTS)}")
+    return out
 
 
 def _is_ancestor(parents, a: int, b: int) -> bool:
@@ -156,25 +229,30 @@ def _try_scheme(names, parents, table) -> list[int | None]:
 
 
 def _missing(source) -> list[str]:
-    return [c for c, s in zip(CANONICAL_JOINTS, source) if s is None and c not in VIRTUAL_OK]
+    return [c for c, s in zip(CANONICAL_JOINTS, source) if s is None and c in REQUIRED]
 
 
-def map_joints(names, parents, mapping: dict[str, str] | str | Path | None = None, *, where: str = "rig") -> JointMap:
+def map_joints(names, parents, mapping: dict[str, str] | str | Path | None = None, *, where: str = "rig",
+               warn: bool = True) -> JointMap:
     """Map rig joints onto the canonical skeleton.
 
     Args:
         names: the rig's joint names (J).
         parents: the rig's parent indices (J), -1 for roots.
-        mapping: optional user mapping ``{canonical: rig_name}`` or a path to a YAML/JSON file holding one.
-        where: the file the rig came from, for error messages.
+        mapping: optional user mapping ``{their_name: canonical}`` (or ``{canonical: their_name}``) or a path
+            to a YAML/JSON file holding one; joints it does not name are mapped automatically.
+        where: the file the rig came from, for messages.
+        warn: issue one :class:`JointMapWarning` listing the synthesised joints, if any.
 
     Raises:
-        JointMappingError: naming the missing canonical joints and the names found.
+        JointMappingError: naming the missing :data:`REQUIRED` joints, the names found and the mapping option.
     """
     names = list(names)
     parents = [int(p) for p in parents]
     if isinstance(mapping, (str, Path)):
         mapping = load_mapping_file(mapping)
+    if isinstance(mapping, dict):
+        mapping = normalize_mapping(mapping)
     if mapping:
         index = {n: i for i, n in enumerate(names)}
         bad = {c: r for c, r in mapping.items() if r not in index}
@@ -189,11 +267,17 @@ def map_joints(names, parents, mapping: dict[str, str] | str | Path | None = Non
     missing = _missing(source)
     if missing:
         raise JointMappingError(
-            f"{where}: cannot map the skeleton onto the canonical 22 joints; missing {missing}. "
-            f"Joints found: {names}. Pass a mapping file ({{canonical: rig_name}}) to map them by hand."
+            f"{where}: cannot map the skeleton: no joint for {missing} (these carry the motion; toes, neck, "
+            f"spine and shoulder joints would be synthesised). Joints found: {names}. Name them in a mapping "
+            f"file ({{their_name: canonical_name}}, JSON or YAML) and pass it with --joint-map FILE."
         )
     _check_hierarchy(names, parents, source, where)
-    return JointMap(names, source, _fold(parents, source), scheme)
+    jmap = JointMap(names, source, _fold(parents, source), scheme)
+    if warn and jmap.synthesised:
+        warnings.warn(JointMapWarning(
+            f"{where}: the rig lacks {', '.join(jmap.synthesised)}; synthesised with identity rotation "
+            f"(middle joints spread along their chain, toes ahead of the feet)"), stacklevel=2)
+    return jmap
 
 
 def _best_scheme(names, parents) -> tuple[str, list[int | None]]:
@@ -229,3 +313,44 @@ def _fold(parents, source) -> list[int]:
             k = parents[k]
         fold.append(canon_of[k] if k >= 0 else 0)
     return fold
+
+
+def _forward(pos: np.ndarray) -> np.ndarray:
+    """Horizontal facing direction ``left × up`` of (22, 3) canonical rest positions; +Z when degenerate."""
+    left = pos[15] + pos[6] - pos[19] - pos[10]  # LeftArm + LeftUpLeg - RightArm - RightUpLeg
+    f = np.cross(left, [0.0, 1.0, 0.0])
+    f[1] = 0.0
+    n = np.linalg.norm(f)
+    return f / n if n > 1e-6 else np.array([0.0, 0.0, 1.0])
+
+
+def synthesise_rest_positions(pos, source) -> np.ndarray:
+    """Rest positions of the synthesised joints, by :data:`SYNTHESIS_RULES`.
+
+    Args:
+        pos: (22, 3) canonical rest positions (cm, Y up); rows of mapped joints are used, others ignored.
+        source: :attr:`JointMap.source` (None for a synthesised joint).
+
+    Returns:
+        (22, 3) float64 copy of ``pos`` with every synthesised row filled.
+    """
+    pos = np.array(pos, dtype=np.float64)
+    known = [s is not None for s in source]
+    for c in range(len(source)):  # parents come first, so the joint above a run is always known
+        if known[c]:
+            continue
+        if c in (9, 13):  # toes: leaves ahead of the foot
+            foot, shin = pos[c - 1], np.linalg.norm(pos[c - 1] - pos[c - 2])
+            pos[c] = foot + TOE_FRACTION * shin * (_forward(pos) - np.array([0.0, 1.0, 0.0]))
+            known[c] = True
+            continue
+        run, d = [c], _CHAIN_NEXT[c]
+        while not known[d]:
+            run.append(d)
+            d = _CHAIN_NEXT[d]
+        a = CANONICAL_PARENTS[c]
+        for k, j in enumerate(run, start=1):
+            t = k / (len(run) + 1)
+            pos[j] = (1 - t) * pos[a] + t * pos[d]
+            known[j] = True
+    return pos

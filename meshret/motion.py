@@ -70,11 +70,15 @@ class Motion:
         """(T, N, 4) local rotations as unit quaternions (x, y, z, w)."""
         return matrix_to_quaternion(self.matrices())
 
-    def resample(self, fps: float = 30.0) -> "Motion":
-        """The clip at another frame rate (linear root, slerp rotations), same duration."""
-        if abs(fps - self.fps) < 1e-6:
+    def resample(self, fps: float = 30.0, num_frames: int | None = None) -> "Motion":
+        """The clip at another frame rate (linear root, slerp rotations), same duration.
+
+        ``num_frames`` fixes the output length (for example the length of the clip a 30 fps copy was made
+        from, so a round trip keeps the frame count); by default it follows from the duration.
+        """
+        if abs(fps - self.fps) < 1e-6 and num_frames in (None, self.num_frames):
             return self
-        n_out = max(1, int(round((self.num_frames - 1) * fps / self.fps)) + 1)
+        n_out = num_frames or max(1, int(round((self.num_frames - 1) * fps / self.fps)) + 1)
         times = torch.arange(n_out, dtype=torch.float64) * (self.fps / fps)
         times = times.clamp(max=self.num_frames - 1)
         i0 = times.floor().long().clamp(max=self.num_frames - 1)

@@ -145,7 +145,7 @@ class Retargeter:
             q, root = refine_motion(m30, q, root, source, target, bank, self.field, steps=refine,
                                     progress=progress, **(refine_options or {}))
         out = Motion(root, q, 30.0, list(motion.joint_names), name=f"{motion.name}_on_{target.name}")
-        return out.resample(motion.fps)
+        return out.resample(motion.fps, num_frames=motion.num_frames)  # the input's frame count, exactly
 
 
 def write_motion(path, motion: Motion, character) -> Path:

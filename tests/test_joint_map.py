@@ -43,7 +43,7 @@ def test_bandai_scheme_has_virtual_spine1():
     jm = map_joints(names, parents)
     assert jm.scheme == "bandai"
     d = dict(jm.describe())
-    assert d["Spine1"] == "<virtual>" and d["Spine2"] == "Chest" and d["LeftArm"] == "UpperArm_L"
+    assert d["Spine1"].startswith("<synthesised") and d["Spine2"] == "Chest" and d["LeftArm"] == "UpperArm_L"
     assert jm.fold[0] == 0  # joint_Root above the hips folds into the hips
 
 

@@ -9,7 +9,8 @@ from ..errors import FileFormatError, JointMappingError
 
 def add_arguments(p) -> None:
     p.add_argument("path", help="a .npz, .glb/.gltf, .bvh or .fbx file")
-    p.add_argument("--mapping", help="joint mapping file (YAML/JSON {canonical: rig_name})")
+    p.add_argument("--joint-map", "--mapping", dest="mapping", metavar="FILE",
+                   help="joint mapping file (JSON/YAML {their_name: canonical_name}) for joints not named by a known scheme")
     p.add_argument("--character", help="for a motion: its performing character; prints the source diagnosis "
                                        "(arm penetration per frame)")
     p.add_argument("--json", help="write the diagnosis (summary and per-frame curve) to this JSON file")
@@ -23,10 +24,12 @@ def _mapping_lines(jmap) -> list[str]:
     lines = [f"joint mapping ({jmap.scheme} names, {len(jmap.rig_names)} joints in the file):"]
     for canon, rig in jmap.describe():
         lines.append(f"  {canon:<14} <- {rig}")
-    folded = [n for n, f in zip(jmap.rig_names, jmap.fold) if n not in {r for _, r in jmap.describe()}]
+    if jmap.synthesised:
+        lines.append(f"  synthesised (identity rotation): {', '.join(jmap.synthesised)}")
+    folded = list(jmap.folded.items())
     if folded:
         lines.append(f"  {len(folded)} other joints fold into their nearest mapped ancestor: "
-                     + ", ".join(folded[:12]) + (" ..." if len(folded) > 12 else ""))
+                     + ", ".join(f"{n} -> {c}" for n, c in folded[:12]) + (" ..." if len(folded) > 12 else ""))
     return lines
 
 

@@ -40,7 +40,8 @@ def add_arguments(p) -> None:
                    help="how the sheet picks frames without --frames (default: most hand-body contacts)")
     p.add_argument("--no-highlight", action="store_true", help="plain meshes: no penetration / contact highlights")
     p.add_argument("--title", help="a title line on the contact sheet")
-    p.add_argument("--mapping", help="joint mapping file for the motion's rig")
+    p.add_argument("--joint-map", "--mapping", dest="mapping", metavar="FILE",
+                   help="joint mapping file for the motion's rig (JSON/YAML {their_name: canonical_name})")
     p.add_argument("--animation", help="animation name or index (glTF/FBX motions)")
 
 

@@ -22,7 +22,8 @@ def add_arguments(p) -> None:
                    help=f"test-time optimisation steps (--refine alone: {DEFAULT_REFINE_STEPS}; default 0 with a "
                         f"checkpoint, {DEFAULT_REFINE_STEPS} with --ckpt none); it cleans the source's "
                         "interpenetration and pushes the arms out of the target's body (meshret.refine)")
-    p.add_argument("--mapping", help="joint mapping file for the motion's rig")
+    p.add_argument("--joint-map", "--mapping", dest="mapping", metavar="FILE",
+                   help="joint mapping file for the motion's rig (JSON/YAML {their_name: canonical_name})")
     p.add_argument("--animation", help="animation name or index (glTF/FBX motions)")
 
 

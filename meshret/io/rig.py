@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..joint_map import JointMap
+from ..joint_map import JointMap, synthesise_rest_positions
 from ..skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, NUM_JOINTS, Skeleton
 
 
@@ -75,37 +75,13 @@ def _plain(x):
     return x
 
 
-def _virtual_runs(source) -> dict[int, tuple[int, int, int, int]]:
-    """For each virtual canonical joint: (mapped ancestor, mapped descendant, position in run, run length)."""
-    out = {}
-    for c, s in enumerate(source):
-        if s is not None:
-            continue
-        run_up = []
-        a = CANONICAL_PARENTS[c]
-        while source[a] is None:
-            run_up.append(a)
-            a = CANONICAL_PARENTS[a]
-        d, run_down = c, []
-        while source[d] is None:
-            d = CANONICAL_PARENTS.index(d)  # the chain child (spine joints have one chain child)
-            if source[d] is None:
-                run_down.append(d)
-        k = len(run_up) + 1
-        out[c] = (a, d, k, len(run_up) + len(run_down) + 3)
-    return out
-
-
 def canonical_rest_positions(rig: SourceRig, jmap: JointMap) -> np.ndarray:
-    """(22, 3) float64 rest positions of the canonical joints (virtual ones interpolated)."""
+    """(22, 3) float64 rest positions of the canonical joints (synthesised ones by :mod:`meshret.joint_map`'s rules)."""
     pos = np.zeros((NUM_JOINTS, 3))
     for c, s in enumerate(jmap.source):
         if s is not None:
             pos[c] = rig.rest_global[s, :3, 3]
-    for c, (a, d, k, n) in _virtual_runs(jmap.source).items():
-        t = k / (n - 1)
-        pos[c] = (1 - t) * pos[a] + t * pos[d]
-    return pos
+    return synthesise_rest_positions(pos, jmap.source)
 
 
 def canonical_skeleton_from_rig(rig: SourceRig, jmap: JointMap) -> Skeleton:
