@@ -18,7 +18,14 @@ def atomic_write(out, write) -> Path:
     ``write`` may also check the temporary file and raise: nothing is then written.
     """
     out = Path(out)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
+    folder = out.parent if str(out.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=folder)
+    except OSError as exc:
+        from .errors import FileFormatError
+
+        why = "does not exist; create it first" if not folder.is_dir() else f"cannot be written ({exc.strerror})"
+        raise FileFormatError(out, f"the output folder {str(folder)!r} {why}") from None
     os.close(fd)
     try:
         write(Path(tmp))

@@ -176,6 +176,9 @@ def import_module_plugins(modules) -> list[PluginInfo]:
                 importlib.import_module(m)
             except ImportError as exc:
                 raise ConfigError(f"plugins: cannot import {m!r} ({exc})") from exc
+            except Exception as exc:  # noqa: BLE001 - a plugin that raises on import: one line, no traceback
+                raise ConfigError(f"plugins: importing {m!r} raised {type(exc).__name__}: "
+                                  f"{str(exc).splitlines()[0] if str(exc) else ''}") from exc
         info.components = _new_components(before)
         _MODULES_DONE.add(m)
         LOADED.append(info)

@@ -4,7 +4,32 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import MeshretError
+from ..errors import FileFormatError, InvalidValueError, MeshretError
+
+
+def check_output(path, extensions=(".bvh", ".glb")) -> Path:
+    """Fail before any work when ``path`` cannot be written: its extension, a missing or read-only folder."""
+    import tempfile
+
+    path = Path(path)
+    if extensions and path.suffix.lower() not in extensions:
+        raise FileFormatError(path, f"unsupported output extension {path.suffix!r}; use {' or '.join(extensions)}")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise FileFormatError(path, f"the output folder {str(folder)!r} does not exist; create it first")
+    try:  # a probe file says more than os.access (root, read-only mounts, ACLs)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise FileFormatError(path, f"the output folder {str(folder)!r} cannot be written ({exc.strerror})") from None
+    return path
+
+
+def check_steps(option: str, value) -> int:
+    """A step count given on the command line: an integer >= 0."""
+    if value is not None and int(value) < 0:
+        raise InvalidValueError(f"{option}: expected a number of steps >= 0, got {value}")
+    return value
 
 
 def load_clip_and_characters(motion_path, source_path=None, target_path=None, mapping=None, animation=None):

@@ -97,6 +97,9 @@ def _names(ckpts: list[Path], given: list[str] | None) -> list[str]:
 
 
 def run(args) -> int:
+    from .common import check_steps
+
+    check_steps("--refine", args.refine)
     import torch
 
     from ..evaluate import evaluate, format_table, write_outputs
@@ -134,7 +137,7 @@ def run(args) -> int:
           flush=True)
     result = evaluate(recipe, models, refine, max_items_per_split=args.max_items, metrics_layout=args.metrics_layout,
                       penetration_stride=args.penetration_stride,
-                      checkpoints={n: str(c) for n, c in zip(names, ckpts)}, progress=sys.stderr.isatty())
+                      checkpoints={n: str(c) for n, c in zip(names, ckpts)}, progress=True)
     print(format_table(result), end="")
     paths = write_outputs(result, out)
     print(f"wrote {paths['json']} and {paths['markdown']} ({result['meta']['seconds']['total']:.1f} s)")

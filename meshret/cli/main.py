@@ -31,16 +31,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def plain_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``warnings.showwarning`` for the command line: one plain line, without the file and code line."""
+    text = " ".join(str(message).split())
+    print(f"meshret: warning: {text}", file=file or sys.stderr)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
 def main(argv=None) -> int:
+    """Run one command; bad input ends in one ``meshret CMD: error: ...`` line and exit code 2."""
+    import warnings
+
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()
         return 0
-    module = importlib.import_module(f"meshret.cli.{COMMANDS[args.command][0]}")
+    saved = warnings.showwarning
+    warnings.showwarning = plain_warning
     try:
+        module = importlib.import_module(f"meshret.cli.{COMMANDS[args.command][0]}")
         return int(module.run(args) or 0)
     except MeshretError as exc:
-        print(f"meshret {args.command}: error: {exc}", file=sys.stderr)
+        print(f"meshret {args.command}: error: {_first_line(exc)}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a folder the user may not write, a disk full, a file that went away
+        where = exc.filename or ""
+        what = exc.strerror or _first_line(exc)
+        print(f"meshret {args.command}: error: {where + ': ' if where else ''}{what}", file=sys.stderr)
+        return 2
+    finally:
+        warnings.showwarning = saved

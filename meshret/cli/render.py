@@ -51,7 +51,9 @@ def run(args) -> int:
     from .. import io
     from ..render.comparison import parse_frames
     from ..render.video import VIDEO_FORMATS, check_output
-    from .common import load_clip_and_characters
+    from .common import check_steps, load_clip_and_characters
+
+    check_steps("--refine", args.refine)
 
     if not args.out and not args.sheet:
         raise MeshretError("nothing to write: give --out VIDEO (.gif/.mp4) and/or --sheet PNG")

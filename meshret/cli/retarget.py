@@ -5,8 +5,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..errors import FileFormatError
-
 
 #: Adam steps of ``--refine`` without a number (each on a window of 96 frames, see meshret.refine).
 DEFAULT_REFINE_STEPS = 400
@@ -28,28 +26,28 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..retarget import Retargeter, write_motion
-    from .common import load_clip_and_characters
+    from .common import check_output, check_steps, load_clip_and_characters
 
-    outs = [Path(o) for o in args.out]
-    for o in outs:  # fail before any work, and never leave a partial file
-        if o.suffix.lower() not in (".bvh", ".glb"):
-            raise FileFormatError(o, "unsupported output extension; use .bvh or .glb")
-        if not o.parent.exists():
-            raise FileFormatError(o, f"the output folder {o.parent} does not exist")
-    motion, source, target = load_clip_and_characters(args.motion, args.source, args.target, args.mapping,
-                                                      args.animation)
-    if args.ckpt.lower() == "none":
-        retargeter = Retargeter.copy()
+    t0 = time.time()
+    check_steps("--refine", args.refine)
+    outs = [check_output(o) for o in args.out]  # fail before any work, and never leave a partial file
+    from ..retarget import Retargeter, write_motion
+
+    if args.ckpt.lower() == "none":  # the checkpoint first: a bad one fails before the clip is read
+        retargeter, how = Retargeter.copy(), "Copy"
         refine = DEFAULT_REFINE_STEPS if args.refine is None else args.refine
     else:
-        retargeter = Retargeter.from_checkpoint(args.ckpt)
+        retargeter, how = Retargeter.from_checkpoint(args.ckpt), Path(args.ckpt).name
         refine = args.refine or 0
-    t0 = time.time()
+    motion, source, target = load_clip_and_characters(args.motion, args.source, args.target, args.mapping,
+                                                      args.animation)
+    print(f"loaded {motion.name} ({motion.num_frames} frames at {motion.fps:g} fps), {source.name} -> {target.name} "
+          f"in {time.time() - t0:.1f} s; retargeting with {how}" + (f" + {refine} refinement steps" if refine else ""),
+          flush=True)
     out = retargeter.retarget(motion, source, target, refine=refine, progress=True)
     for o in outs:
         write_motion(o, out, target)
-        print(f"wrote {o} ({out.num_frames} frames at {out.fps:g} fps on {target.name})")
-    print(f"retargeted {motion.name} from {source.name} to {target.name} in {time.time() - t0:.1f} s"
-          + (f" with {refine} refinement steps" if refine else ""))
+        print(f"wrote {o} ({out.num_frames} frames at {out.fps:g} fps on {target.name})", flush=True)
+    print(f"retargeted {motion.name} from {source.name} to {target.name} with {how}"
+          + (f" + {refine} refinement steps" if refine else "") + f" in {time.time() - t0:.1f} s end to end")
     return 0
