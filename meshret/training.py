@@ -68,10 +68,167 @@ def make_logger(recipe: dict, run_dir: Path, run_name: str):
     raise ConfigError(f"logger.type: unknown logger {kind!r}; expected csv, wandb or none")
 
 
-def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None) -> dict:
-    """Train; returns ``{"run_dir", "metrics"}``."""
-    import lightning as L
+def trained_batches(trainer) -> int:
+    """Training batches done so far (Lightning's ``global_step`` counts the optimiser steps: two per batch)."""
+    return int(trainer.fit_loop.epoch_loop.batch_progress.total.processed)
+
+
+def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: bool):
+    """A ModelCheckpoint that saves every ``every_n_batches`` training batches (and at each epoch end), with
+    files named ``epoch=E-batch=N.ckpt`` by the training batches done, plus ``last.ckpt``."""
     from lightning.pytorch.callbacks import ModelCheckpoint
+
+    class BatchCheckpoint(ModelCheckpoint):
+        def _monitor_candidates(self, trainer):
+            out = super()._monitor_candidates(trainer)
+            out["batch"] = torch.tensor(trained_batches(trainer))
+            return out
+
+        def _save_checkpoint(self, trainer, filepath):
+            if trainer.logger is not None:  # the log rows up to this checkpoint are on disk with it
+                trainer.logger.save()
+            super()._save_checkpoint(trainer, filepath)
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+            n = trained_batches(trainer)
+            if every_n_batches < 1 or n % every_n_batches or self._should_skip_saving_checkpoint(trainer):
+                return
+            candidates = self._monitor_candidates(trainer)
+            self._save_topk_checkpoint(trainer, candidates)
+            self._save_last_checkpoint(trainer, candidates)
+
+    return BatchCheckpoint(dirpath=str(dirpath), save_last=save_last, save_top_k=-1 if every_n_batches else 1,
+                           filename="{epoch}-{batch}")
+
+
+class ResumableLoader:
+    """A training DataLoader that resumes mid-epoch in the same data order (Lightning's ``state_dict`` /
+    ``load_state_dict`` loader interface).
+
+    The state is the number of batches the epoch has *trained* (set by :func:`make_resume_callback`, not
+    the batches drawn: Lightning draws one ahead). On resume the first ``n`` batches of the epoch are drawn
+    and dropped, so the run goes on with batch ``n + 1`` of the same order; every other attribute (sampler,
+    batch size, dataset) is the wrapped loader's.
+    """
+
+    def __init__(self, loader):
+        self.loader = loader
+        self.trained = 0
+        self._skip = 0
+
+    def __len__(self) -> int:
+        return len(self.loader)
+
+    def __iter__(self):
+        skip, self._skip = self._skip, 0
+        it = iter(self.loader)
+        for _ in range(skip):
+            next(it, None)
+        return it
+
+    def __getattr__(self, name):
+        if name == "loader":
+            raise AttributeError(name)
+        return getattr(self.loader, name)
+
+    def state_dict(self) -> dict:
+        return {"trained_in_epoch": int(self.trained)}
+
+    def load_state_dict(self, state: dict) -> None:
+        n = int(state.get("trained_in_epoch", 0))
+        self._skip = n if 0 < n < len(self.loader) else 0
+        self.trained = self._skip
+
+
+def make_resume_callback():
+    """A callback that keeps every :class:`ResumableLoader`'s trained-batch count (run before checkpoints)."""
+    from lightning.pytorch.callbacks import Callback
+
+    class _TrackBatches(Callback):
+        @staticmethod
+        def _loaders(trainer):
+            cl = trainer.fit_loop._combined_loader
+            return [dl for dl in (cl.flattened if cl is not None else []) if isinstance(dl, ResumableLoader)]
+
+        def on_train_epoch_start(self, trainer, pl_module):  # a fresh epoch (Lightning skips it on a mid-epoch resume)
+            for dl in self._loaders(trainer):
+                dl.trained = 0
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+            for dl in self._loaders(trainer):
+                dl.trained += 1
+
+    return _TrackBatches()
+
+
+def read_resume_checkpoint(ckpt: Path, task) -> dict:
+    """The checkpoint to resume, after checking that its weights fit ``task``'s network (ConfigError if not)."""
+    if not ckpt.is_file():
+        raise ConfigError(f"ckpt_path: no such checkpoint {ckpt}")
+    try:
+        data = torch.load(ckpt, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - whatever the unpickler says, the file is not a checkpoint
+        raise ConfigError(f"ckpt_path: {ckpt} is not a readable checkpoint ({type(exc).__name__})") from None
+    state = data.get("state_dict") if isinstance(data, dict) else None
+    if not isinstance(state, dict) or "loops" not in data:
+        raise ConfigError(f"ckpt_path: {ckpt} is not a meshret fit checkpoint (no training state to resume)")
+    own = task.state_dict()
+    missing = sorted(set(own) - set(state))
+    extra = sorted(set(state) - set(own))
+    wrong = [k for k in own if k in state and tuple(own[k].shape) != tuple(state[k].shape)]
+    if missing or extra or wrong:
+        if wrong:
+            k = wrong[0]
+            why = f"{k} is {tuple(state[k].shape)} in the checkpoint, {tuple(own[k].shape)} in the recipe's network"
+        else:
+            why = f"{len(missing)} weights missing, {len(extra)} unexpected (e.g. {(missing or extra)[0]})"
+        raise ConfigError(f"ckpt_path: {ckpt} does not fit the recipe ({why}); resume with the recipe and "
+                          f"overrides the run was trained with (its recipe.yaml)")
+    return data
+
+
+def _keep_csv_rows(logger, rows: list[dict]) -> None:
+    """Put the rows logged before the resumed checkpoint back into a fresh CSVLogger's metrics.csv."""
+    import csv
+
+    writer = logger.experiment  # creating it removes the old file
+    if not rows:
+        return
+    keys = sorted(set().union(*rows))
+    with open(writer.metrics_file_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    writer.metrics_keys = keys
+
+
+def _csv_rows_before(path: Path, step: int) -> list[dict]:
+    """The rows of a metrics.csv logged before batch ``step`` (its ``step`` column counts batches, from 0;
+    later rows were logged after the checkpoint and are redone by the resumed run)."""
+    import csv
+
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    out = []
+    for r in rows:
+        try:
+            if int(float(r.get("step") or 0)) < step:
+                out.append({k: v for k, v in r.items() if v not in (None, "")})
+        except ValueError:
+            continue
+    return out
+
+
+def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None) -> dict:
+    """Train; returns ``{"run_dir", "checkpoint", "metrics"}`` (absolute paths).
+
+    A resume (``ckpt_path``) is checked against the recipe's network before the run folder is touched; it
+    keeps the earlier rows of ``logs/metrics.csv``. Checkpoints go every ``checkpoint.every_n_train_steps``
+    training *batches* (one batch = one generator and one discriminator step), named ``epoch=E-batch=N``.
+    """
+    import lightning as L
     from omegaconf import OmegaConf
 
     from .task import MeshRetTask
@@ -81,39 +238,50 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
         torch.set_num_threads(int(recipe["threads"]))
     L.seed_everything(int(recipe.get("seed", 0)), workers=True, verbose=False)
     name = recipe.get("name", "run")
-    if ckpt_path:
-        ckpt = Path(ckpt_path)
-        if not ckpt.exists():
-            raise ConfigError(f"ckpt_path: no such checkpoint {ckpt}")
+    ckpt = Path(ckpt_path).resolve() if ckpt_path else None
+    if ckpt is not None and not ckpt.is_file():
+        raise ConfigError(f"ckpt_path: no such checkpoint {ckpt}")
+    dm = make_datamodule(recipe)
+    dm.setup("fit")
+    _plain_train_loader = dm.train_dataloader
+    dm.train_dataloader = lambda: ResumableLoader(_plain_train_loader())  # resumes mid-epoch in order
+    task = MeshRetTask(recipe, bank=dm.bank)
+    resumed = read_resume_checkpoint(ckpt, task) if ckpt is not None else None
+    if ckpt is not None:  # nothing in the run folder changes before this point
         run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
     else:
         run_name = run_name or f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-        run_dir = Path(recipe.get("run_dir", "runs")) / run_name
+        run_dir = Path(recipe.get("run_dir", "runs")).resolve() / run_name
         i = 1
         while run_dir.exists():
             run_dir = run_dir.with_name(f"{run_name}-{i}")
             i += 1
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "recipe.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(recipe)))
-    dm = make_datamodule(recipe)
-    dm.setup("fit")
-    task = MeshRetTask(recipe, bank=dm.bank)
+    atomic_write_text(run_dir / "recipe.yaml", OmegaConf.to_yaml(OmegaConf.create(recipe)))
     t = dict(recipe.get("trainer", {}))
     ck = dict(recipe.get("checkpoint", {}))
-    callbacks = [ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=bool(ck.get("save_last", True)),
-                                 every_n_train_steps=int(ck.get("every_n_train_steps", 0)) or None, save_top_k=-1
-                                 if ck.get("every_n_train_steps") else 1, filename="{epoch}-{step}")]
+    every = int(ck.get("every_n_batches", ck.get("every_n_train_steps", 0)) or 0)
+    checkpoints = make_checkpoint_callback(run_dir / "checkpoints", every, bool(ck.get("save_last", True)))
     logger = make_logger(recipe, run_dir, run_dir.name)
+    if resumed is not None and logger and type(logger).__name__ == "CSVLogger":
+        progress = resumed.get("loops", {}).get("fit_loop", {}).get("epoch_loop.batch_progress", {})
+        done = int(progress.get("total", {}).get("processed", int(resumed.get("global_step", 0)) // 2))
+        _keep_csv_rows(logger, _csv_rows_before(run_dir / "logs" / "metrics.csv", done))
+    del resumed
     try:
-        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=callbacks,
+        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=[make_resume_callback(), checkpoints],
                             plugins=[AtomicCheckpointIO()], num_sanity_val_steps=0, **t)
     except TypeError as exc:
         raise ConfigError(f"trainer: {exc}") from exc
-    trainer.fit(task, datamodule=dm, ckpt_path=ckpt_path)
+    trainer.fit(task, datamodule=dm, ckpt_path=str(ckpt) if ckpt else None)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if getattr(v, "numel", lambda: 1)() == 1}
     atomic_write_text(run_dir / "metrics.json", json.dumps(metrics, indent=1, sort_keys=True))
     if logger and hasattr(logger, "experiment") and recipe.get("logger", {}).get("type") == "wandb":
         import wandb
 
         wandb.finish()
-    return {"run_dir": str(run_dir), "metrics": metrics}
+    last = run_dir / "checkpoints" / "last.ckpt"
+    best = checkpoints.best_model_path
+    checkpoint = last if last.exists() else Path(best) if best else None
+    return {"run_dir": str(run_dir), "checkpoint": str(checkpoint.resolve()) if checkpoint else None,
+            "batches": trained_batches(trainer), "metrics": metrics}

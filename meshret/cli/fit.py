@@ -2,8 +2,11 @@
 
 Prints the resolved recipe, trains with a progress bar, and writes a run folder
 ``<run_dir>/<name>-<time>/`` holding ``recipe.yaml`` (resolved), ``checkpoints/`` (``last.ckpt`` and
-step checkpoints, written atomically) and ``metrics.json`` (the last logged metrics). Resume an
-interrupted run with ``ckpt_path=<run>/checkpoints/last.ckpt`` (finished epochs are kept).
+``epoch=E-batch=N.ckpt`` checkpoints every ``checkpoint.every_n_train_steps`` training batches, written
+atomically) and ``metrics.json`` (the last logged metrics); it ends with the absolute checkpoint path.
+Resume an interrupted (even SIGKILLed) run with the same recipe and overrides plus
+``ckpt_path=<run>/checkpoints/last.ckpt``: it goes on from the last checkpoint and keeps the earlier rows of
+``logs/metrics.csv``; a checkpoint that does not fit the recipe fails before the run folder is touched.
 """
 
 from __future__ import annotations
@@ -45,4 +48,5 @@ def run(args) -> int:
     for k in sorted(result["metrics"]):
         if k.startswith("val/") and k.count("/") == 1:
             print(f"  {k} = {result['metrics'][k]:.4f}")
+    print(f"trained {result['batches']} batches; checkpoint: {result['checkpoint']}")
     return 0
