@@ -1,11 +1,24 @@
-"""MeshRet: geometry-aware skinned motion retargeting (Ye et al., NeurIPS 2024)."""
+"""MeshRet: geometry-aware skinned motion retargeting (Ye et al., NeurIPS 2024).
+
+The public names are imported on first use (PEP 562 ``__getattr__``), so ``import meshret`` — and
+``meshret --help`` — do not pay for torch until a tensor is needed.
+"""
 
 __version__ = "0.1.0"
 
-from .character import Character  # noqa: E402
-from .errors import MeshretError  # noqa: E402
-from .motion import Motion  # noqa: E402
-from .skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton  # noqa: E402
+from .errors import MeshretError  # noqa: E402  (light: no torch)
+
+#: public name -> (module, attribute), imported on first access
+_LAZY = {
+    "Character": (".character", "Character"),
+    "Motion": (".motion", "Motion"),
+    "Skeleton": (".skeleton", "Skeleton"),
+    "CANONICAL_JOINTS": (".skeleton", "CANONICAL_JOINTS"),
+    "CANONICAL_PARENTS": (".skeleton", "CANONICAL_PARENTS"),
+    "Retargeter": (".retarget", "Retargeter"),
+    "write_motion": (".retarget", "write_motion"),
+    "samples": (".samples", None),
+}
 
 
 def load_character(path, **kwargs):
@@ -23,16 +36,20 @@ def load_motion(path, character=None, **kwargs):
 
 
 def __getattr__(name):
-    if name == "Retargeter":
-        from .retarget import Retargeter
+    if name in _LAZY:
+        import importlib
 
-        return Retargeter
-    if name == "write_motion":
-        from .retarget import write_motion
-
-        return write_motion
+        module, attr = _LAZY[name]
+        value = importlib.import_module(module, __name__)
+        value = value if attr is None else getattr(value, attr)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'meshret' has no attribute {name!r}")
 
 
-__all__ = ["Retargeter", "write_motion", "Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS", "CANONICAL_PARENTS",
-           "load_character", "load_motion"]
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
+__all__ = ["Retargeter", "write_motion", "Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS",
+           "CANONICAL_PARENTS", "load_character", "load_motion", "samples"]

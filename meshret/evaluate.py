@@ -281,7 +281,7 @@ def evaluate(recipe: dict, models: dict | None = None, refine: dict[str, int] | 
         ``{"splits": {split: {row: {metric: value}}}, "average": {row: {metric: value}},
         "pairs": [per-pair records], "meta": {...}}`` (plain containers; see the module docstring).
     """
-    from tqdm.auto import tqdm
+    from .progress import progress_bar
 
     from .training import make_datamodule
 
@@ -311,7 +311,7 @@ def evaluate(recipe: dict, models: dict | None = None, refine: dict[str, int] | 
         todo += [(s, ci, t) for ci, t in items]
     timing = {name: 0.0 for name in rows}
     pairs, source_cache = [], {}
-    for s, ci, t in tqdm(todo, desc="meshret evaluate", disable=not progress):
+    for s, ci, t in progress_bar(todo, desc="meshret evaluate", unit="pairs", disable=not progress):
         clip = lib.clips[ci]
         source, target = lib.characters[clip.character], lib.characters[names[t]]
         motion = _motion(clip)

@@ -307,7 +307,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     penetration stays; the goals are relative to Copy because some penetration is the target mesh's
     own (a shoulder folding under LBS) and no rotation removes it.
     """
-    from tqdm.auto import tqdm
+    from .progress import progress_bar
 
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
     T = q_init.shape[0]
@@ -390,7 +390,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
                 copy_kept[sl], copy_pairs[sl] = k.float(), n.float()
         kept_now = copy_kept.clone()  # every frame's latest kept count (Copy's until a step sees it)
         kept_goal = copy_kept.sum() + contact_margin * copy_pairs.sum()
-    bar = tqdm(window_starts(T, F, steps, gen), desc="meshret refine", disable=not progress)
+    bar = progress_bar(window_starts(T, F, steps, gen), total=steps, desc="meshret refine", disable=not progress)
     for s in bar:
         sl = slice(s, s + F)
         q = q_init[sl] + torch.einsum("tn,njc->tjc", basis[sl], delta)
@@ -446,7 +446,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
             trace.append({**{k: float(v.detach()) for k, v in terms.items()},
                           "lam_inside": float(lam_in.mean()), "lam_contact": float(lam_c)})
         if progress:
-            bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
+            bar.set_postfix({k: f"{float(v.detach()):.4f}" for k, v in terms.items()})
     with torch.no_grad():
         d = _lowpass(delta.detach(), smooth_passes)  # windows meet without steps
         q_full = q_init + torch.einsum("tn,njc->tjc", basis, d)

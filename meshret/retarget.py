@@ -31,7 +31,8 @@ def load_checkpoint(path) -> dict:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise CheckpointError(f"{path}: not a readable meshret checkpoint ({type(exc).__name__}: {exc})") from exc
+        raise CheckpointError(f"{path}: not a readable meshret checkpoint ({type(exc).__name__}: "
+                              f"{str(exc).split('.')[0][:80]})") from exc
     meta = data.get("meshret") if isinstance(data, dict) else None
     if not meta or "recipe" not in meta:
         raise CheckpointError(f"{path}: not a meshret checkpoint (no 'meshret' entry with the recipe)")
@@ -130,11 +131,24 @@ class Retargeter:
         return matrix_to_6d(rotation_6d_to_matrix(acc / wsum))
 
     def retarget(self, motion: Motion, source, target, refine: int = 0, refine_options: dict | None = None,
-                 progress: bool = False) -> Motion:
-        """The motion of ``source`` (a Character) retargeted onto ``target``, at the clip's own fps."""
+                 progress: bool = True) -> Motion:
+        """The motion of ``source`` (a Character) retargeted onto ``target``, at the clip's own fps.
+
+        ``progress``: refinement reports its steps (a bar on a terminal, a line every few seconds off one).
+        """
+        if refine < 0:
+            from .errors import InvalidValueError
+
+            raise InvalidValueError(f"refine: expected a number of steps >= 0, got {refine}")
         m30 = motion.resample(30.0)
-        bank = CharacterBank.from_characters([source, target], self.layout)
-        root = retarget_root(m30.root[None], bank.hip_height[:1], bank.hip_height[1:])[0]
+        if self.task is None and not refine:  # Copy: no sensors needed (a new target costs no ray casting)
+            from .data.bank import hip_heights
+
+            bank, hips = None, hip_heights(torch.stack([source.rest_joints, target.rest_joints]))
+        else:
+            bank = CharacterBank.from_characters([source, target], self.layout)
+            hips = bank.hip_height
+        root = retarget_root(m30.root[None], hips[:1], hips[1:])[0]
         if self.task is not None:
             q = self._network(m30.rotations, m30.root, bank)
         else:

@@ -99,6 +99,8 @@ def run(args) -> int:
 
         ch = io.load_character(args.character)
         motion = io.load_motion(args.path, mapping=args.mapping)
+        print(f"diagnosing {len(range(0, motion.num_frames, args.step))} frames of {motion.name} on {ch.name} ...",
+              flush=True)
         diag = diagnose(ch, motion, step=args.step)
         s = diag.summary()
         print(f"source diagnosis on {ch.name} ({s['frames_evaluated']} frames): arm vertices inside the body "

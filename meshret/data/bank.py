@@ -15,6 +15,12 @@ from ..skeleton import JOINT_INDEX
 
 
 @dataclass
+def hip_heights(rest_joints: torch.Tensor) -> torch.Tensor:
+    """(C,) rest hip heights in cm (hips above the lowest foot joint) of (C, 22, 3) rest joints."""
+    feet = [JOINT_INDEX[n] for n in ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")]
+    return (rest_joints[:, 0, 1] - rest_joints[:, feet, 1].min(dim=1).values).clamp(min=1.0)
+
+
 class CharacterBank:
     """Stacked per-character tensors (C characters, S sensors).
 
@@ -42,7 +48,6 @@ class CharacterBank:
 
         chars = list(characters)
         sets = [extract_sensors(c, layout) for c in chars]
-        feet = [JOINT_INDEX[n] for n in ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")]
         rest = torch.stack([c.rest_joints for c in chars])
         return cls(
             names=[c.name for c in chars],
@@ -54,7 +59,7 @@ class CharacterBank:
             offsets=torch.stack([c.skeleton.offsets for c in chars]),
             rest_joints=rest,
             height=torch.tensor([c.height for c in chars], dtype=torch.float32),
-            hip_height=(rest[:, 0, 1] - rest[:, feet, 1].min(dim=1).values).clamp(min=1.0),
+            hip_height=hip_heights(rest),
             arm_radius=torch.tensor([c.arm_radius for c in chars], dtype=torch.float32),
         )
 
