@@ -243,9 +243,11 @@ class MeshRetTask(L.LightningModule):
         frames = clip_frames(src, clip["q_src"], clip["root_src"], tgt, clip["q_pred"], clip["root_pred"], max_frames=8,
                              height=160)
         # wandb.Video needs moviepy for raw arrays; a GIF file written with imageio does not
-        gif = Path(tempfile.mkdtemp(prefix="meshret-clip-")) / f"val_{self.global_step}.gif"
-        iio.imwrite(gif, frames, duration=125, loop=0)
-        logger.experiment.log({"val/clip": wandb.Video(str(gif), format="gif"), "trainer/global_step": self.global_step})
+        with tempfile.TemporaryDirectory(prefix="meshret-clip-") as tmp:  # wandb copies the file as it logs it
+            gif = Path(tmp) / f"val_{self.global_step}.gif"
+            iio.imwrite(gif, frames, duration=125, loop=0)
+            logger.experiment.log({"val/clip": wandb.Video(str(gif), format="gif"),
+                                   "trainer/global_step": self.global_step})
 
     # -- checkpoints ----------------------------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict) -> None:

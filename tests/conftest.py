@@ -12,7 +12,12 @@ import tempfile
 os.environ.setdefault("WANDB_MODE", "disabled")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # caches of derived data (sensors, FBX conversions) go to a per-run folder, never the user's home
-os.environ.setdefault("MESHRET_CACHE", tempfile.mkdtemp(prefix="meshret-test-cache-"))
+if "MESHRET_CACHE" not in os.environ:
+    import atexit
+    import shutil
+
+    os.environ["MESHRET_CACHE"] = tempfile.mkdtemp(prefix="meshret-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["MESHRET_CACHE"], True)  # nothing left in the temp dir
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("MESHRET_SHARED_DATA", ROOT.parent / "shared" / "data"))

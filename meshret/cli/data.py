@@ -7,6 +7,11 @@ from collections import Counter
 from pathlib import Path
 
 
+DEFAULT_BODIES, DEFAULT_VARIATIONS = 24, 3
+#: Seconds the default dataset (24 bodies x 3 variations) took to build on the README's 2-core CPU.
+DEFAULT_BUILD_S = 340.0
+
+
 def add_arguments(p) -> None:
     sub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     make = sub.add_parser("make", help="build the procedural dataset into the cache (reused when present)")
@@ -14,13 +19,16 @@ def add_arguments(p) -> None:
     make.add_argument("--force", action="store_true", help="rebuild even if the cache exists")
     show = sub.add_parser("show", help="render a contact sheet PNG of the generated characters and one action")
     _common(show)
-    show.add_argument("--out", default="docs/data_contact_sheet.png", help="output PNG")
+    show.add_argument("--out", default="data_contact_sheet.png",
+                      help="output PNG (default: data_contact_sheet.png in the working folder)")
     show.add_argument("--action", default="clap", help="the action shown on three bodies")
 
 
 def _common(p) -> None:
-    p.add_argument("--characters", type=int, default=24, help="number of procedural bodies (default 24)")
-    p.add_argument("--variations", type=int, default=3, help="variations of every action (default 3)")
+    p.add_argument("--characters", type=int, default=None,
+                   help=f"number of procedural bodies (make: default {DEFAULT_BODIES}; show: the dataset already built)")
+    p.add_argument("--variations", type=int, default=None,
+                   help=f"variations of every action (make: default {DEFAULT_VARIATIONS}; show: the dataset already built)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--root", default=None, help="cache folder (default $MESHRET_DATA or ~/.cache/meshret/data)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: the CPU count, at most 4)")
@@ -32,29 +40,63 @@ def _config(args):
 
     if args.tiny:
         return ProceduralConfig(n_characters=4, variations=1, seed=args.seed)
-    return ProceduralConfig(n_characters=args.characters, variations=args.variations, seed=args.seed)
+    return ProceduralConfig(n_characters=args.characters or DEFAULT_BODIES,
+                            variations=args.variations or DEFAULT_VARIATIONS, seed=args.seed)
+
+
+def _quickstart_config(seed: int):
+    """The dataset ``meshret fit recipe=quickstart`` builds (and caches)."""
+    from ..config import load_recipe
+    from ..data.procedural import ProceduralConfig
+
+    node = load_recipe("quickstart", [])["data"]["dataset"]
+    return ProceduralConfig(n_characters=int(node["n_characters"]), variations=int(node["variations"]),
+                            seed=int(node.get("seed", seed)))
+
+
+def _show_folder(args, root: Path):
+    """(folder, built now): the newest dataset already in ``root``, or else the quickstart one, built."""
+    from ..data.procedural import build_procedural
+
+    if args.tiny or args.characters is not None or args.variations is not None:
+        return build_procedural(_config(args), root, workers=args.workers), True
+    built = sorted(root.glob("*/index.json"), key=lambda p: p.stat().st_mtime)
+    if built:
+        return built[-1].parent, False
+    cfg = _quickstart_config(args.seed)
+    est = DEFAULT_BUILD_S * cfg.n_characters * cfg.variations / (DEFAULT_BODIES * DEFAULT_VARIATIONS)
+    print(f"no dataset in {root} yet: building the one recipe=quickstart uses ({cfg.n_characters} bodies x "
+          f"{cfg.variations} variations; about {est / 60:.0f} min on a free 2-core CPU, once) ...", flush=True)
+    return build_procedural(cfg, root, workers=args.workers), True
 
 
 def run(args) -> int:
-    from ..data.procedural import build_procedural, load_index
+    from ..data.procedural import build_procedural, data_root, load_index
 
-    cfg = _config(args)
     t0 = time.time()
-    folder = build_procedural(cfg, Path(args.root) if args.root else None, workers=args.workers,
-                              force=getattr(args, "force", False))
-    index = load_index(folder)
-    if args.data_command == "make":
-        n_clips = sum(c["clips"] for c in index["characters"])
-        reasons = Counter(d["reason"] for c in index["characters"] for d in c["dropped"])
-        left_out = ", ".join(f"{n} {r}" for r, n in sorted(reasons.items())) or "none"
-        heights = [c["height"] for c in index["characters"]]
-        print(f"dataset: {folder}")
-        print(f"{len(index['characters'])} bodies ({min(heights):.0f}-{max(heights):.0f} cm), {n_clips} clips at "
-              f"{cfg.fps:g} fps; (body, clip) pairs left out: {left_out}; "
-              f"built in {index['build_seconds']} s, this call took {time.time() - t0:.1f} s")
-        return 0
-    from ..data.show import contact_sheet
+    root = Path(args.root) if args.root else data_root()
+    if args.data_command == "show":
+        from .common import check_output
 
-    out = contact_sheet(folder, args.out, action=args.action)
-    print(f"wrote {out}")
+        out = check_output(args.out, (".png",))  # before any work
+        folder, _ = _show_folder(args, root)
+        index = load_index(folder)
+        cfg = index["config"]
+        print(f"dataset: {folder} ({cfg['n_characters']} bodies x {cfg['variations']} variations)", flush=True)
+        from ..data.show import contact_sheet
+
+        out = contact_sheet(folder, out, action=args.action)
+        print(f"wrote {out} in {time.time() - t0:.1f} s")
+        return 0
+    cfg = _config(args)
+    folder = build_procedural(cfg, root, workers=args.workers, force=getattr(args, "force", False))
+    index = load_index(folder)
+    n_clips = sum(c["clips"] for c in index["characters"])
+    reasons = Counter(d["reason"] for c in index["characters"] for d in c["dropped"])
+    left_out = ", ".join(f"{n} {r}" for r, n in sorted(reasons.items())) or "none"
+    heights = [c["height"] for c in index["characters"]]
+    print(f"dataset: {folder}")
+    print(f"{len(index['characters'])} bodies ({min(heights):.0f}-{max(heights):.0f} cm), {n_clips} clips at "
+          f"{cfg.fps:g} fps; (body, clip) pairs left out: {left_out}; "
+          f"built in {index['build_seconds']} s, this call took {time.time() - t0:.1f} s")
     return 0

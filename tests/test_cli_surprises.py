@@ -1,0 +1,66 @@
+"""The small surprises of issue 18: ``data show`` draws the dataset that exists (or says which one it
+builds and how long) into the working folder; progress off a terminal is a line, not silence."""
+
+import io
+import os
+
+import pytest
+
+from meshret.cli.main import main
+
+
+def test_data_show_draws_the_existing_dataset_into_the_working_folder(tiny_data_root, tmp_path, monkeypatch,
+                                                                       capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MESHRET_DATA", str(tiny_data_root))
+    built = [p.parent for p in tiny_data_root.glob("*/index.json")]
+    assert main(["data", "show", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert f"dataset: {built[-1]}" in out and "4 bodies x 1 variations" in out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data_contact_sheet.png"]  # no ./docs/
+    assert len(list(tiny_data_root.glob("*/index.json"))) == len(built)  # nothing new built
+
+
+def test_data_show_without_a_dataset_says_what_it_builds(tmp_path, monkeypatch, capsys):
+    import meshret.data.procedural as procedural
+    from meshret.errors import MeshretError
+
+    seen = {}
+
+    def stop(cfg, root, **kw):
+        seen["cfg"] = cfg
+        raise MeshretError("stopped before building")
+
+    monkeypatch.setattr(procedural, "build_procedural", stop)
+    monkeypatch.chdir(tmp_path)
+    assert main(["data", "show", "--root", str(tmp_path / "empty")]) == 2
+    out = capsys.readouterr().out
+    assert "no dataset in" in out and "recipe=quickstart" in out and "min" in out
+    assert (seen["cfg"].n_characters, seen["cfg"].variations) == (12, 2)  # the quickstart recipe's dataset
+    assert not any(tmp_path.iterdir())
+
+
+def test_progress_off_a_terminal_prints_lines(monkeypatch):
+    import meshret.progress as progress
+
+    clock = iter(range(0, 1000, 3))
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
+    buf = io.StringIO()
+    for _ in progress.progress_bar(range(4), desc="meshret work", file=buf):
+        pass
+    lines = buf.getvalue().splitlines()
+    assert lines and all(ln.startswith("meshret work: ") for ln in lines)
+    assert "\r" not in buf.getvalue()
+    assert lines[-1].startswith("meshret work: 4/4 it (100 %)")
+
+
+def test_progress_on_a_terminal_is_tqdm():
+    import meshret.progress as progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    bar = progress.progress_bar(range(2), desc="x", file=Tty())
+    assert type(bar).__module__.startswith("tqdm")
+    bar.close()
