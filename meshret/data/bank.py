@@ -14,13 +14,13 @@ import torch
 from ..skeleton import JOINT_INDEX
 
 
-@dataclass
 def hip_heights(rest_joints: torch.Tensor) -> torch.Tensor:
     """(C,) rest hip heights in cm (hips above the lowest foot joint) of (C, 22, 3) rest joints."""
     feet = [JOINT_INDEX[n] for n in ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")]
     return (rest_joints[:, 0, 1] - rest_joints[:, feet, 1].min(dim=1).values).clamp(min=1.0)
 
 
+@dataclass
 class CharacterBank:
     """Stacked per-character tensors (C characters, S sensors).
 
