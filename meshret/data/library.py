@@ -153,11 +153,18 @@ def bvh_clips(root: str, performers: list[str], characters: dict[str, Character]
     rng = np.random.default_rng(seed)
     if max_clips:
         files = [files[i] for i in sorted(rng.choice(len(files), size=min(max_clips, len(files)), replace=False))]
+    import warnings
+
+    from ..joint_map import JointMapWarning
+
     clips = []
     for f in files:
         name = performers[int(rng.integers(len(performers)))]
         perf = characters[name]
-        m = align_to_character(load_motion(f), perf).resample(fps)
+        with warnings.catch_warnings():  # one rig, one warning: not one per clip
+            if clips:
+                warnings.simplefilter("ignore", JointMapWarning)
+            m = align_to_character(load_motion(f), perf).resample(fps)
         if max_frames:
             m = m.slice(0, max_frames)
         rest_hip = float(perf.rest_joints[0, 1] - perf.rest_joints[:, 1].min())
