@@ -36,6 +36,7 @@ def test_bundled_network_beats_copy_on_a_procedural_batch(procedural_batch):
     dm, batch = procedural_batch
     task = Retargeter.pretrained().task
     task.bank = dm.bank
+    task.attach_characters(dm.library.characters[n] for n in dm.bank.names)
     with torch.no_grad():
         ctx = task.loss_context(batch)
         copy_ctx = dict(ctx, q_pred=batch["q_src"])
@@ -79,9 +80,10 @@ def test_retarget_without_ckpt_uses_the_bundled_network(tmp_path, tiny_data_root
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = meshret.load_motion(tmp_path / "out.bvh")
-    assert out.num_frames == motion.num_frames
+    clip_in = meshret.load_motion(tmp_path / "src.glb")
+    assert out.num_frames == clip_in.num_frames
     # the bundled network moved the arms: the output is not Copy
-    copy = meshret.Retargeter.copy().retarget(meshret.load_motion(tmp_path / "src.glb"),
+    copy = meshret.Retargeter.copy().retarget(clip_in,
                                               meshret.load_character(tmp_path / "src.glb"),
                                               meshret.load_character(tmp_path / "tgt.glb"))
     assert (out.rotations - copy.rotations).abs().max() > 1e-3
