@@ -31,8 +31,12 @@ def __getattr__(name):
         from .retarget import write_motion
 
         return write_motion
+    if name == "view":  # the subpackage, callable: meshret.view(...) is meshret.view.view(...)
+        from . import view
+
+        return view
     raise AttributeError(f"module 'meshret' has no attribute {name!r}")
 
 
-__all__ = ["Retargeter", "write_motion", "Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS", "CANONICAL_PARENTS",
+__all__ = ["Retargeter", "write_motion", "view", "Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS", "CANONICAL_PARENTS",
            "load_character", "load_motion"]

@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("evaluate", "evaluate checkpoints on the four splits (Source, Copy, models): the paper's Table 1"),
     "components": ("components", "list the registered components (layouts, fields, losses, ...) and their plugins"),
     "sweep": ("sweep", "run a W&B-format sweep file locally, one process per point: meshret sweep FILE.yaml"),
+    "view": ("view", "look at a retargeting in the browser: source, result and Copy side by side (the view extra)"),
+    "plot": ("plot", "plot a training run's losses and validation metrics from its CSV log: meshret plot RUN_DIR"),
 }
 
 
