@@ -120,7 +120,10 @@ def test_validator_catches_a_broken_glb(validator, tmp_path):
 
 @pytest.mark.parametrize("kind", TARGETS)
 def test_bvh_reads_in_bvhio(kind, tmp_path):
-    bvhio = pytest.importorskip("bvhio", reason="bvhio (the test extra) is not installed")
+    if os.environ.get("MESHRET_CI"):
+        import bvhio  # the test extra installs it: no skip in CI
+    else:
+        bvhio = pytest.importorskip("bvhio", reason="bvhio (the test extra) is not installed")
     from meshret.retarget import write_motion
 
     character = _target(kind)

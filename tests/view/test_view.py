@@ -21,7 +21,12 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("viser", reason="the view extra (viser) is not installed")
+try:
+    import viser  # noqa: F401
+except ImportError:
+    if os.environ.get("MESHRET_CI"):
+        raise  # the test extra installs viser: in CI a missing viser is a failure
+    pytest.skip("the view extra (viser) is not installed", allow_module_level=True)
 
 from meshret.motion import Motion  # noqa: E402
 
