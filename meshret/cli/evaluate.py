@@ -34,6 +34,7 @@ def add_arguments(p) -> None:
                    help="penetration on every K-th frame (default 2)")
     p.add_argument("--metrics-layout", default="paper", metavar="LAYOUT",
                    help="sensor layout of the contact error, the same for every row (default paper)")
+    p.add_argument("--plot", metavar="PNG", help="the figure of the table (default: <out>/evaluation.png)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="recipe=NAME and recipe overrides")
 
 
@@ -138,4 +139,7 @@ def run(args) -> int:
     print(format_table(result), end="")
     paths = write_outputs(result, out)
     print(f"wrote {paths['json']} and {paths['markdown']} ({result['meta']['seconds']['total']:.1f} s)")
+    from ..render.plots import plot_evaluation
+
+    print(f"wrote {plot_evaluation(result, args.plot or out / 'evaluation.png')}")
     return 0

@@ -13,6 +13,7 @@ def add_arguments(p) -> None:
     p.add_argument("--character", help="for a motion: its performing character; prints the source diagnosis "
                                        "(arm penetration per frame)")
     p.add_argument("--json", help="write the diagnosis (summary and per-frame curve) to this JSON file")
+    p.add_argument("--plot", metavar="PNG", help="with --character: draw the per-frame penetration curve to this PNG")
     p.add_argument("--step", type=int, default=2, help="diagnose every N-th frame (default 2)")
     p.add_argument("--sensors", help="for a character: render its sensors (valid/invalid) to this PNG")
     p.add_argument("--motion", help="with --sensors: also draw the DMI pairs of one observer at --frame of this clip")
@@ -78,6 +79,10 @@ def describe(path, mapping=None) -> str:
 
 
 def run(args) -> int:
+    if args.plot and not args.character:
+        from ..errors import MeshretError
+
+        raise MeshretError("--plot draws the source diagnosis: give the clip's performer with --character")
     print(describe(args.path, mapping=args.mapping))
     if args.sensors:
         from .. import io
@@ -107,4 +112,9 @@ def run(args) -> int:
 
             atomic_write_text(args.json, json.dumps(diag.to_dict()))
             print(f"wrote {args.json}")
+        if args.plot:
+            from ..render.plots import plot_diagnosis
+
+            plot_diagnosis(diag, args.plot, title=f"{motion.name} on {ch.name}: arm vertices inside the body")
+            print(f"wrote {args.plot}")
     return 0
