@@ -150,15 +150,34 @@ def read_metrics_csv(path) -> dict[str, np.ndarray]:
     return {n: np.array([num(r.get(n)) for r in rows], dtype=np.float64) for n in names}
 
 
-def training_figure(log: dict[str, np.ndarray], title: str = ""):
-    """Training losses (``train/*``) and validation metrics (``val/*``) against the step.
+def _training_columns(log: dict) -> tuple[list[str], dict[str, list[tuple[str, str]]]]:
+    """The loss columns (``train/NAME``; ``train/NAME/weighted`` left out) and the validation metrics:
+    metric -> [(series label, column)], from ``val/METRIC`` (the average over splits),
+    ``val/SPLIT/METRIC`` (one split) and ``..._copy`` (Copy's value, the reference, joined to METRIC)."""
+    def has(k):
+        return np.isfinite(log[k]).any()
 
-    One panel for the losses, one per validation metric (they differ in scale). Columns with no
-    value are left out.
+    train = [k for k in log if k.startswith("train/") and k.count("/") == 1 and has(k)]
+    val: dict[str, list[tuple[str, str]]] = {}
+    for k in log:
+        if not k.startswith("val/") or not has(k):
+            continue
+        parts = k.split("/")[1:]
+        metric, split = parts[-1], ("/".join(parts[:-1]) or "average")
+        copy = metric.endswith("_copy")
+        metric = metric[: -len("_copy")] if copy else metric
+        val.setdefault(metric, []).append((f"{split} (Copy)" if copy else split, k))
+    return train, val
+
+
+def training_figure(log: dict[str, np.ndarray], title: str = ""):
+    """Training losses and validation metrics against the step, from Lightning's CSV log.
+
+    One panel for the losses (``train/NAME``), one per validation metric with a line per split and
+    the average (bold), Copy's value dashed (see :func:`_training_columns`). Empty columns are left out.
     """
     step = log["step"]
-    train = [k for k in log if k.startswith("train/") and np.isfinite(log[k]).any()]
-    val = [k for k in log if k.startswith("val/") and np.isfinite(log[k]).any()]
+    train, val = _training_columns(log)
     n = 1 + len(val)
     cols = min(3, n)
     nrows = math.ceil(n / cols)
@@ -174,13 +193,20 @@ def training_figure(log: dict[str, np.ndarray], title: str = ""):
     ax.grid(alpha=0.3)
     if train:
         ax.legend(fontsize=7)
-    for ax, k in zip(axes[1:], val):
-        ok = np.isfinite(log[k]) & np.isfinite(step)
-        ax.plot(step[ok], log[k][ok], "o-", ms=3, lw=1.2, color="C2")
-        ax.set_title(f"validation: {k.split('/', 1)[1]}")
+    for ax, (metric, series) in zip(axes[1:], val.items()):
+        splits = sorted({lab.replace(" (Copy)", "") for lab, _ in series})
+        for label, k in series:
+            ok = np.isfinite(log[k]) & np.isfinite(step)
+            base = label.replace(" (Copy)", "")
+            avg = base == "average"
+            ax.plot(step[ok], log[k][ok], "--" if "(Copy)" in label else "-", marker="o", ms=3 if avg else 2,
+                    lw=2.2 if avg else 1.0, color="k" if avg else f"C{splits.index(base) % 10}", label=label)
+        ax.set_title(f"validation: {metric}")
         ax.set_xlabel("step")
-        ax.set_ylabel(k.split("/", 1)[1])
+        ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
+        if len(series) > 1:
+            ax.legend(fontsize=6)
     for ax in axes[n:]:
         ax.set_visible(False)
     fig.suptitle(title or "training run")

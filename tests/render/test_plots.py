@@ -92,13 +92,14 @@ def test_diagnosis_plot_of_a_procedural_clip(tmp_path):
     np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), 100 * diag.ratio.numpy())
 
 
-CSV = """epoch,step,train/loss,train/rec,train/dmi,val/contact_error,val/penetration
-0,9,2.5,1.0,0.5,,
-0,19,2.0,0.8,0.4,,
-0,19,,,,0.75,12.5
-1,29,1.5,0.6,0.3,,
-1,39,1.25,0.5,0.25,,
-1,39,,,,0.5,9.0
+CSV = """epoch,step,train/loss,train/rec,train/rec/weighted,train/dmi,val/contact_error,val/contact_error_copy,\
+val/SC+SM/contact_error,val/penetration
+0,9,2.5,1.0,1.0,0.5,,,,
+0,19,2.0,0.8,0.8,0.4,,,,
+0,19,,,,,0.75,1.5,0.25,12.5
+1,29,1.5,0.6,0.6,0.3,,,,
+1,39,1.25,0.5,0.5,0.25,,,,
+1,39,,,,,0.5,1.5,0.125,9.0
 """
 
 
@@ -120,7 +121,12 @@ def test_training_figure_plots_the_log(tmp_path):
     assert list(lines) == ["loss", "rec", "dmi"]
     np.testing.assert_allclose(lines["loss"][0], [9, 19, 29, 39])
     np.testing.assert_allclose(lines["rec"][1], [1.0, 0.8, 0.6, 0.5])
-    np.testing.assert_allclose(axes[1].lines[0].get_data(), [[19, 39], [0.75, 0.5]])
+    contact = {ln.get_label(): ln.get_data() for ln in axes[1].lines}
+    assert set(contact) == {"average", "average (Copy)", "SC+SM"}  # weighted losses and empty cells left out
+    np.testing.assert_allclose(contact["average"], [[19, 39], [0.75, 0.5]])
+    np.testing.assert_allclose(contact["average (Copy)"][1], [1.5, 1.5])
+    np.testing.assert_allclose(contact["SC+SM"][1], [0.25, 0.125])
+    assert axes[1].lines[[ln.get_label() for ln in axes[1].lines].index("average (Copy)")].get_linestyle() == "--"
     np.testing.assert_allclose(axes[2].lines[0].get_ydata(), [12.5, 9.0])
 
 
