@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-#: metric key -> (axis title, y label), for the evaluation figure (unknown keys use the key itself)
+#: metric key -> (axis title, y label), for the evaluation figure (others: the result's meta.columns, else the key)
 METRIC_LABELS = {
-    "mse": ("MSE", "cm² / height"),
-    "mse_lc": ("MSE$^{lc}$ (root-relative)", "cm² / height"),
+    "mse": ("MSE", "cm (squared error / height)"),
+    "mse_lc": ("MSE$^{lc}$ (root-relative)", "cm (squared error / height)"),
     "contact_error": ("Contact Error", "arm radii²"),
     "penetration": ("Penetration", "% of arm vertices inside"),
     "jitter": ("Jitter", "1/s² (acceleration / height)"),
@@ -68,10 +68,12 @@ def evaluation_figure(result: dict, metrics: tuple[str, ...] | None = None):
     axes = fig.subplots(nrows, cols, squeeze=False).ravel()
     names = list(splits)
     x = np.arange(len(names))
+    declared = {c["key"]: (c.get("label") or c["key"], c.get("unit") or "")
+                for c in result.get("meta", {}).get("columns", []) if isinstance(c, dict) and "key" in c}
     width = 0.8 / max(len(rows), 1)
     colors = [f"C{i}" for i in range(len(rows))]
     for ax, key in zip(axes, metrics):
-        title, unit = METRIC_LABELS.get(key, (key, ""))
+        title, unit = METRIC_LABELS.get(key) or declared.get(key) or (key, "")
         for j, row in enumerate(rows):
             vals = [splits[s].get(row, {}).get(key) for s in names]
             vals = [float(v) if _finite(v) else np.nan for v in vals]
