@@ -33,6 +33,19 @@ def _character(c):
     return io.load_character(c) if isinstance(c, (str, Path)) else c
 
 
+def _clip_and_source(motion_path, source, mapping, animation):
+    """(motion, source character): the source defaults to the motion file's own mesh (glTF, FBX)."""
+    from .. import io
+
+    motion = io.load_motion(motion_path, mapping=mapping, animation=animation)
+    if source is None:
+        if Path(motion_path).suffix.lower() not in (".glb", ".gltf", ".fbx"):
+            raise MeshretError(f"{motion_path}: a BVH file carries no mesh; give the performing character with "
+                               "--source")
+        source = motion_path
+    return motion, _character(source)
+
+
 def prepare(motion, source=None, target=None, *, ckpt=None, refine: int = 0, copy: bool = True, mapping=None,
             animation=None, max_frames: int | None = None, progress: bool = False) -> ViewScene:
     """Retarget ``motion`` from ``source`` onto ``target`` and build the scene.
@@ -49,16 +62,8 @@ def prepare(motion, source=None, target=None, *, ckpt=None, refine: int = 0, cop
     from ..retarget import Retargeter
 
     if isinstance(motion, (str, Path)):
-        from ..cli.common import load_clip_and_characters
-
-        motion_obj, src, tgt = load_clip_and_characters(motion, source if isinstance(source, (str, Path)) else None,
-                                                        target if isinstance(target, (str, Path)) else None,
-                                                        mapping, animation)
-        source = src if not hasattr(source, "vertices") else source
-        target = tgt if not hasattr(target, "vertices") else target
-        motion = motion_obj
-    else:
-        source, target = _character(source), _character(target)
+        motion, source = _clip_and_source(motion, source, mapping, animation)
+    source, target = _character(source), _character(target)
     if source is None or target is None:
         raise MeshretError("meshret view: give the source and the target character")
     if ckpt is None or (isinstance(ckpt, str) and ckpt.lower() == "none"):
@@ -89,9 +94,7 @@ def prepare_result(result, source_motion=None, source=None, *, mapping=None, ani
     motion = io.load_motion(result)
     if source_motion is None:
         return build_result_scene(target, motion, max_frames=max_frames)
-    from ..cli.common import load_clip_and_characters
-
-    src_motion, src, _ = load_clip_and_characters(source_motion, source, None, mapping, animation)
+    src_motion, src = _clip_and_source(source_motion, source, mapping, animation)
     return build_scene(src, src_motion, target, motion, None, labels=("source", "result"), max_frames=max_frames)
 
 

@@ -205,11 +205,10 @@ def build_scene(source_char, source_motion, target_char, result_motion, copy_mot
 def build_result_scene(target_char, result_motion, *, layout="paper", title: str | None = None,
                        max_frames: int | None = None) -> ViewScene:
     """A result on its own (``meshret view RESULT.glb`` without a source): the target and its penetration."""
-    from ..render.comparison import prepare_comparison
+    from ..render.comparison import as_clip, prepare_comparison, select_frames
 
     comp = prepare_comparison(target_char, result_motion, target_char, result_motion, None, max_frames=max_frames,
                               layout=layout)
-    from ..render.comparison import as_clip, select_frames
 
     R, root, fps = as_clip(result_motion)
     idx = torch.as_tensor(select_frames(R.shape[0], None, max_frames))

@@ -22,7 +22,7 @@ import numpy as np
 
 from .scene import ViewScene
 
-BODY_COLORS = {"source": (110, 150, 230), "result": (235, 165, 105), "copy": (185, 185, 190)}
+BODY_COLORS = {"source": (70, 115, 235), "result": (240, 140, 60), "copy": (185, 185, 190)}
 INSIDE_COLOR = (235, 20, 20)
 CONTACT_COLOR = (15, 185, 50)
 LOST_COLOR = (255, 140, 0)
@@ -68,6 +68,8 @@ class Viewer:
     def _build_scene(self) -> None:
         sc = self.server.scene
         sc.set_up_direction("+y")
+        # the bundled HDRI (viser's own assets) at a low intensity: the bodies keep their colours
+        sc.configure_environment_map("warehouse", environment_intensity=0.35)
         lo, hi = self.scene.bounds()
         center = (lo + hi) / 2
         sc.add_grid("/ground", width=float(hi[0] - lo[0]) + 2.0, height=3.0, plane="xz",
@@ -204,7 +206,6 @@ class Viewer:
                     line = ov["lost_lines"]
                     if len(seg) and shown and self.contacts_box.value:
                         line.points = seg.astype(np.float32)
-                        line.colors = np.tile(np.array(LOST_COLOR, np.uint8), (len(seg), 2, 1))
                         line.visible = True
                     else:
                         line.visible = False
@@ -251,9 +252,10 @@ class Viewer:
 
 
 def _points(handle, pts: np.ndarray, color, visible) -> None:
+    """Move a point cloud (one colour, set once: per-point colours would have to change length in step
+    with the points, and a client that gets one before the other draws nothing)."""
     if len(pts) and visible:
         handle.points = pts.astype(np.float32)
-        handle.colors = np.tile(np.array(color, np.uint8), (len(pts), 1))
         handle.visible = True
     else:
         handle.visible = False

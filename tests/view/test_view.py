@@ -132,8 +132,8 @@ def _halves(img: np.ndarray, panel_x: int):
     the scene, between the two bodies."""
     img = img[..., :3].astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    blue = (b > r + 40) & (b > g + 15)
-    orange = (r > b + 60) & (r > g + 20) & (g > b + 10)
+    blue = (b > r + 20) & (b > g + 5)  # the source's colour, however bright the lighting
+    orange = (r > b + 30) & (r >= g)  # the result's
     mid = img.shape[1] // 2
     return ((blue[:, :mid].sum(), orange[:, :mid].sum()), (blue[:, mid:panel_x].sum(), orange[:, mid:panel_x].sum()))
 
@@ -178,3 +178,21 @@ def test_meshret_view_is_the_api():
 
     assert callable(meshret.view) and meshret.view is mv
     assert Path(mv.__file__).parent.name == "view"
+
+
+def test_result_glb_scene_beside_its_source(pair, scene, tmp_path):
+    """``meshret view RESULT.glb --source-motion CLIP``: the files written by meshret give the same
+    scene as the clips in memory (frames, penetration per frame)."""
+    from meshret.retarget import Retargeter, write_motion
+    from meshret.view import prepare_result
+
+    a, b, motion = pair
+    result = Retargeter.copy().retarget(motion, a, b)
+    glb = write_motion(tmp_path / "result.glb", result, b)
+    src = write_motion(tmp_path / "source.glb", motion, a)  # a GLB carries its performer's mesh
+    alone = prepare_result(glb)
+    assert [x.key for x in alone.bodies] == ["result"] and alone.num_frames == T
+    both = prepare_result(glb, source_motion=src)
+    assert [x.key for x in both.bodies] == ["source", "result"] and both.num_frames == T
+    np.testing.assert_allclose(both.curves["penetration result %"], scene.curves["penetration result %"], atol=0.5)
+    np.testing.assert_allclose(both.curves["penetration source %"], scene.curves["penetration source %"], atol=0.5)
