@@ -32,9 +32,9 @@ def __getattr__(name):
 
         return write_motion
     if name == "view":  # the subpackage, callable: meshret.view(...) is meshret.view.view(...)
-        from . import view
+        import importlib  # (not "from . import view": that asks this __getattr__ again)
 
-        return view
+        return importlib.import_module(".view", __name__)
     raise AttributeError(f"module 'meshret' has no attribute {name!r}")
 
 

@@ -173,11 +173,10 @@ def test_cli_view_bad_input_exits_2():
 
 
 def test_meshret_view_is_the_api():
-    import meshret
-    import meshret.view as mv
-
-    assert callable(meshret.view) and meshret.view is mv
-    assert Path(mv.__file__).parent.name == "view"
+    code = ("import sys, meshret; v = meshret.view; import meshret.view as mv; "
+            "assert callable(v) and v is mv and 'viser' not in sys.modules; print('ok')")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
 
 
 def test_result_glb_scene_beside_its_source(pair, scene, tmp_path):
