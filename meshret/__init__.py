@@ -18,6 +18,7 @@ _LAZY = {
     "Retargeter": (".retarget", "Retargeter"),
     "write_motion": (".retarget", "write_motion"),
     "samples": (".samples", None),
+    "view": (".view", None),  # the subpackage, callable: meshret.view(...) is meshret.view.view(...)
 }
 
 
@@ -52,4 +53,4 @@ def __dir__():
 
 
 __all__ = ["Retargeter", "write_motion", "Character", "Motion", "Skeleton", "MeshretError", "CANONICAL_JOINTS",
-           "CANONICAL_PARENTS", "load_character", "load_motion", "samples"]
+           "CANONICAL_PARENTS", "load_character", "load_motion", "samples", "view"]
