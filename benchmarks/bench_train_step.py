@@ -35,12 +35,16 @@ def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1, pl
     from meshret.task import MeshRetTask
     from meshret.training import make_datamodule
 
-    overrides = ["data.dataset.n_characters=4", "data.dataset.variations=1", f"data.batch_size={batch}",
-                 "data.window=30", "data.epoch_length=64"]
+    overrides = [f"data.batch_size={batch}", "data.window=30", "data.epoch_length=64"]
     recipe = to_plain(load_recipe(recipe_name, overrides))
+    # every recipe on the same small procedural set (the shipped one's combines real folders)
+    recipe["data"]["dataset"] = {"type": "procedural", "n_characters": 4, "variations": 1, "seed": 0}
+    recipe["data"]["split"] = {"unseen_characters": 0.25, "unseen_motions": 0.2, "seed": 0}
     dm = make_datamodule(recipe)
     dm.setup()
     task = MeshRetTask(recipe, bank=dm.bank)
+    if task.needs_samples:
+        task.attach_characters(dm.library.characters[n] for n in dm.bank.names)
     if plain:
         task.net.dmi.fast = False
     opt_g, opt_d = task.configure_optimizers()
