@@ -45,6 +45,6 @@ losses:
 samples: {n_arm: 128, n_body: 448, seed: 0}   # surface samples the push-out term reads
 samples_frame_stride: 2
 optim: {lr: 1.0e-3, disc_lr: 1.0e-4, grad_clip: 1.0}
-trainer: {max_epochs: 30, log_every_n_steps: 10}
+trainer: {max_epochs: 20, max_time: "00:01:55:00", log_every_n_steps: 10}   # at most 2 hours on a 2-core CPU
 checkpoint: {every_n_train_steps: 50, save_last: true}
 threads: 2
