@@ -12,6 +12,8 @@ dropped unless given too.
 
 from __future__ import annotations
 
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
@@ -19,28 +21,76 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from .errors import ConfigError
 from .registry import near_misses
 
-RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
+
+def shipped(folder: str) -> Traversable:
+    """A folder of YAML files shipped inside the package (``recipes``, ``sweeps``), read through
+    :mod:`importlib.resources` so an installed wheel finds them as an editable checkout does."""
+    return resources.files(__package__) / folder
 
 
-def recipe_path(name: str) -> Path:
+def shipped_names(folder: str) -> list[str]:
+    """The stems of the ``*.yaml``/``*.yml`` files of a shipped folder, sorted."""
+    d = shipped(folder)
+    if not d.is_dir():
+        return []
+    return sorted(Path(f.name).stem for f in d.iterdir() if f.name.endswith((".yaml", ".yml")))
+
+
+def shipped_file(folder: str, name: str) -> Traversable | None:
+    """The shipped ``<folder>/<name>.yaml`` (or ``.yml``), or None."""
+    for ext in (".yaml", ".yml"):
+        f = shipped(folder) / f"{name}{ext}"
+        if f.is_file():
+            return f
+    return None
+
+
+def recipe_path(name: str) -> Path | Traversable:
+    """A recipe file: a path to a YAML file, or the name of a shipped recipe (``quickstart``)."""
     p = Path(name)
     if p.suffix in (".yaml", ".yml") and p.exists():
         return p
-    q = RECIPES_DIR / f"{name}.yaml"
-    if q.exists():
+    q = shipped_file("recipes", name)
+    if q is not None:
         return q
     known = list_recipes()
     raise ConfigError(f"recipe={name}: no such recipe{near_misses(name, known)} (recipes: {', '.join(known)})")
 
 
 def list_recipes() -> list[str]:
-    return sorted(p.stem for p in RECIPES_DIR.glob("*.yaml")) if RECIPES_DIR.exists() else []
+    return shipped_names("recipes")
+
+
+#: ``meshret fit`` arguments that are not recipe keys (``recipe=NAME`` and the run's own settings).
+META_KEYS = ("recipe", "ckpt_path", "run_name")
+
+
+def split_args(items) -> tuple[str, dict, list[str]]:
+    """``recipe=NAME key=value ...`` -> (recipe name, {meta key: value}, [recipe overrides]).
+
+    The recipe defaults to ``quickstart``; :data:`META_KEYS` other than ``recipe`` go to the dict.
+    """
+    recipe, meta, overrides = "quickstart", {}, []
+    for item in items:
+        key = item.split("=", 1)[0]
+        if key == "recipe":
+            recipe = item.split("=", 1)[1]
+        elif key in META_KEYS:
+            meta[key] = item.split("=", 1)[1]
+        else:
+            overrides.append(item)
+    return recipe, meta, overrides
+
+
+def _load_yaml(path):
+    with path.open("r") as f:
+        return OmegaConf.load(f)
 
 
 def recipe_description(name: str) -> str:
     path = recipe_path(name)
     try:
-        cfg = OmegaConf.load(path)
+        cfg = _load_yaml(path)
     except Exception as exc:
         raise ConfigError(f"{path}: not a readable YAML recipe ({exc})") from exc
     return str(cfg.get("description", "")).strip().splitlines()[0] if cfg.get("description") else ""
@@ -58,17 +108,18 @@ def _merge_replacing(base, child):
     return child
 
 
-def _load_plain(path: Path, seen=()) -> dict:
-    if path in seen:
+def _load_plain(path, seen=()) -> dict:
+    if str(path) in map(str, seen):
         raise ConfigError(f"{path}: _base_ chain loops: {' -> '.join(map(str, seen))}")
     try:
-        node = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        node = OmegaConf.to_container(_load_yaml(path), resolve=False)
     except Exception as exc:
         raise ConfigError(f"{path}: not a readable YAML recipe ({exc})") from exc
     base_name = node.pop("_base_", None)
     if base_name:
-        candidate = (path.parent / f"{base_name}.yaml")
-        base_path = candidate if candidate.exists() else recipe_path(str(base_name))
+        parent = getattr(path, "parent", None)
+        candidate = parent / f"{base_name}.yaml" if parent is not None else None
+        base_path = candidate if candidate is not None and candidate.is_file() else recipe_path(str(base_name))
         node = _merge_replacing(_load_plain(base_path, seen + (path,)), node)
     return node
 
@@ -96,7 +147,7 @@ def load_recipe(name: str, overrides=()) -> DictConfig:
     """The resolved recipe ``name`` with ``key=value`` overrides applied (struct-checked)."""
     path = recipe_path(name)
     plain = _load_plain(path)
-    plain.setdefault("name", path.stem)
+    plain.setdefault("name", Path(path.name).stem)
     cfg = OmegaConf.create(plain)
     for item in overrides:
         if "=" not in item:

@@ -46,7 +46,6 @@ from typing import Any
 
 from .errors import ConfigError
 
-SWEEPS_DIR = Path(__file__).resolve().parent.parent / "sweeps"
 DEFAULT_COMMAND = ["${env}", "${interpreter}", "${program}", "${args}"]
 ENVVAR_MACRO = re.compile(r"\$\{envvar:([A-Za-z0-9_]*)\}")
 RUN_FOLDER = re.compile(r"^run folder: (.+?)\s*$")
@@ -92,15 +91,17 @@ class Result:
 
 
 # -- reading ---------------------------------------------------------------------------------------------
-def sweep_path(name: str | os.PathLike) -> Path:
-    """A sweep file from a path, or a name of ``sweeps/`` (``proximal_ratio``)."""
+def sweep_path(name: str | os.PathLike):
+    """A sweep file from a path, or the name of a shipped sweep (``meshret/sweeps/proximal_ratio.yaml``)."""
+    from .config import shipped_file, shipped_names
+
     p = Path(name)
     if p.exists():
         return p
-    for q in (SWEEPS_DIR / f"{name}.yaml", SWEEPS_DIR / f"{name}.yml"):
-        if q.exists():
-            return q
-    known = sorted(x.stem for x in SWEEPS_DIR.glob("*.y*ml")) if SWEEPS_DIR.exists() else []
+    q = shipped_file("sweeps", str(name))
+    if q is not None:
+        return q
+    known = shipped_names("sweeps")
     raise ConfigError(f"sweep {str(name)!r}: no such file" + (f" (shipped sweeps: {', '.join(known)})" if known else ""))
 
 
@@ -143,7 +144,7 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     if goal not in ("minimize", "maximize"):
         raise ConfigError(f"{p}: metric.goal: {goal!r}; expected minimize or maximize")
     run_cap = raw.get("run_cap")
-    return Sweep(name=str(raw.get("name") or p.stem), path=p, method=method, command=[str(c) for c in command],
+    return Sweep(name=str(raw.get("name") or Path(p.name).stem), path=p, method=method, command=[str(c) for c in command],
                  program=raw.get("program"), parameters=flatten_parameters(raw.get("parameters") or {}),
                  metric=metric.get("name"), goal=goal, run_cap=int(run_cap) if run_cap else None, raw=raw)
 
@@ -317,8 +318,7 @@ def fit_args(cmd: list[str]) -> list[str] | None:
 
 def validate_points(points: list[Point]) -> None:
     """For ``meshret fit`` commands: load every point's recipe with its overrides (fails fast on a typo)."""
-    from .cli.fit import split_args
-    from .config import load_recipe
+    from .config import load_recipe, split_args
 
     for p in points:
         args = fit_args(p.command)

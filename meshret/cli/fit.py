@@ -9,31 +9,15 @@ interrupted run with ``ckpt_path=<run>/checkpoints/last.ckpt`` (finished epochs 
 from __future__ import annotations
 
 
-META_KEYS = ("recipe", "ckpt_path", "run_name")
-
-
 def add_arguments(p) -> None:
     p.add_argument("overrides", nargs="*", metavar="key=value",
                    help="recipe=NAME (default quickstart), ckpt_path=CKPT to resume, and recipe overrides")
 
 
-def split_args(items) -> tuple[str, dict, list[str]]:
-    recipe, meta, overrides = "quickstart", {}, []
-    for item in items:
-        key = item.split("=", 1)[0]
-        if key == "recipe":
-            recipe = item.split("=", 1)[1]
-        elif key in META_KEYS:
-            meta[key] = item.split("=", 1)[1]
-        else:
-            overrides.append(item)
-    return recipe, meta, overrides
-
-
 def run(args) -> int:
     from omegaconf import OmegaConf
 
-    from ..config import load_recipe, to_plain
+    from ..config import load_recipe, split_args, to_plain
     from ..training import fit
 
     recipe, meta, overrides = split_args(args.overrides)

@@ -2,10 +2,10 @@
 # nearest (the rest are the farthest), from 100 % to 0 %, compared on the contact error.
 #
 # Locally (no server; runs offline in one W&B group "proximal_ratio"):
-#   meshret sweep sweeps/proximal_ratio.yaml [key=value ...]      # --dry-run prints the commands
+#   meshret sweep proximal_ratio [key=value ...]      # --dry-run prints the commands
 # With a W&B server, the same file works unchanged: `wandb agent` passes the parameters as
 # key=value items through ${args_no_hyphens}, which is how `meshret fit` takes recipe keys:
-#   wandb sweep sweeps/proximal_ratio.yaml && wandb agent <entity>/<project>/<sweep id>
+#   wandb sweep meshret/sweeps/proximal_ratio.yaml && wandb agent <entity>/<project>/<sweep id>
 # (there, add logger.type=wandb to the command to log through the agent's run).
 # (`command:` is a block list: in a YAML flow list [...], ${...} would read as a mapping.)
 name: proximal_ratio
