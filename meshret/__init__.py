@@ -4,6 +4,7 @@ __version__ = "0.1.0"
 
 from .character import Character  # noqa: E402
 from .errors import MeshretError  # noqa: E402
+from . import plugins  # noqa: E402,F401  (the registries' first use loads the built-in components and plugins)
 from .motion import Motion  # noqa: E402
 from .skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton  # noqa: E402
 

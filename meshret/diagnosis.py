@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .losses.penetration import ARM_PARTS
 from .metrics.penetration import motion_penetration
+from .skeleton import ARM_PARTS
 
 FLAG_RATIO = 0.02
 

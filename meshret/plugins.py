@@ -6,9 +6,10 @@ A plugin is an installed distribution that declares, in its ``pyproject.toml``::
     example = "meshret_plugin_example"
 
 The entry point's value is a module; importing it registers components in the registries of
-:mod:`meshret.registry` (``SENSOR_LAYOUTS.register(...)``, ``LOSSES.register(...)``, ...). Plugins are
-imported once, lazily, the first time a registry is used (:func:`meshret.registry._load_plugins`
-imports the built-in modules, then calls :func:`autoload`). Each import runs inside
+:mod:`meshret.registry` (``SENSOR_LAYOUTS.register(...)``, ``LOSSES.register(...)``, ...). This module
+owns the loading: importing it hands :func:`load_all` to :func:`meshret.registry.on_first_use`, so the
+first lookup in any registry imports the built-in component modules (:data:`BUILTIN_MODULES`), then
+the plugins (:func:`autoload`); ``import meshret`` imports this module. Each import runs inside
 ``registry.origin(<distribution name>)``, so ``meshret components`` shows where a component came from.
 A value ``module:function`` is also accepted: the module is imported and ``function()`` called.
 
@@ -29,10 +30,14 @@ import os
 import warnings
 from dataclasses import dataclass, field
 
+from . import registry
 from .errors import ConfigError
 
 ENTRY_POINT_GROUP = "meshret.plugins"
 DISABLE_ENV = "MESHRET_NO_PLUGINS"
+#: The modules whose import registers the built-in components.
+BUILTIN_MODULES = ("meshret.sensors", "meshret.fields", "meshret.nets", "meshret.losses", "meshret.data.library",
+                   "meshret.metrics")
 
 
 class PluginWarning(UserWarning):
@@ -100,21 +105,15 @@ def _dist_version(ep) -> str | None:
 
 
 def _snapshot() -> dict[str, set[str]]:
-    from .registry import ALL
-
-    return {kind: set(reg._items) for kind, reg in ALL.items()}
+    return {kind: set(reg._items) for kind, reg in registry.ALL.items()}
 
 
 def _new_components(before: dict[str, set[str]]) -> list[tuple[str, str]]:
-    from .registry import ALL
-
-    return [(kind, n) for kind, reg in ALL.items() for n in sorted(set(reg._items) - before.get(kind, set()))]
+    return [(kind, n) for kind, reg in registry.ALL.items() for n in sorted(set(reg._items) - before.get(kind, set()))]
 
 
 def load_entry_point(ep) -> PluginInfo:
     """Import one entry point inside ``registry.origin(<distribution>)``; a failure warns, never raises."""
-    from . import registry
-
     dist = _dist_name(ep)
     module = ep.value.split(":", 1)[0].strip()
     info = PluginInfo(name=ep.name, module=ep.value, origin=dist or ep.name, distribution=dist,
@@ -153,17 +152,28 @@ def autoload() -> None:
         load_entry_point(ep)
 
 
+_ALL_LOADED = [False]
+
+
+def load_all() -> None:
+    """Import the built-in component modules, then the entry-point plugins, once."""
+    if _ALL_LOADED[0]:
+        return
+    _ALL_LOADED[0] = True
+    for mod in BUILTIN_MODULES:
+        importlib.import_module(mod)
+    autoload()
+
+
 def import_module_plugins(modules) -> list[PluginInfo]:
     """Import a recipe's ``plugins: [module, ...]``, each attributed to ``plugins: <module>``.
 
     The built-in components and entry-point plugins are loaded first (so a module does not claim
     them). A module that cannot be imported fails with :class:`~meshret.errors.ConfigError`.
     """
-    from . import registry
-
     if isinstance(modules, str):
         modules = [modules]
-    registry._load_plugins()
+    load_all()
     out = []
     for m in modules or []:
         m = str(m)
@@ -189,3 +199,6 @@ def loaded() -> list[PluginInfo]:
 
 def failed() -> list[PluginInfo]:
     return list(FAILED)
+
+
+registry.on_first_use(load_all)

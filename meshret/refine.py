@@ -36,11 +36,10 @@ import torch
 
 from .kinematics import expand_points, expand_vectors, forward_kinematics, lbs_points, lbs_vectors, skinning_transforms
 from .losses import DMIConsistencyLoss, global_rotations, penetration_penalty
-from .losses.penetration import ARM_PARTS
 from .metrics.contact import kept_contacts_per_frame
 from .rotations import matrix_to_6d, rotation_6d_to_matrix
 from .sensors import pose_sensors
-from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
+from .skeleton import ARM_PARTS, CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
 #: Joints the refinement leaves as the initial motion has them. Every term but ``rec`` and ``ef`` is
 #: blind to the body's facing, so a free root rotation random-walks under Adam (Angry → Peasant_Man
@@ -331,7 +330,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank, field, step
     # contacts on the metric's sensors, whatever layout the model was trained with: on the quickstart
     # model's 144 sensors, Angry -> AJ kept Copy's share by their own count (the multiplier fell to
     # its floor) but 0.24 by the metric's 288, against Copy's 0.30
-    from .data.bank import CharacterBank
+    from .bank import CharacterBank
 
     cbank = CharacterBank.from_characters([source, target], contact_layout)
     c_src, c_tgt = cbank.select(torch.tensor([0])), cbank.select(torch.tensor([1]))

@@ -4,6 +4,10 @@ A registry maps a name to a factory (class or function). Components are built fr
 ``{type: NAME, **kwargs}``; an unknown name or keyword fails with a :class:`~meshret.errors.ConfigError`
 that gives the key path and the near-miss names. Each registration remembers where it came from
 (``built-in`` or the plugin that added it), for ``meshret components``.
+
+The registry knows nothing of where components come from: a loader added with
+:func:`on_first_use` runs once, before the first lookup in any registry (:mod:`meshret.plugins`
+adds the one that imports the built-in component modules and the entry-point plugins).
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ class Registry:
         return deco
 
     def get(self, name: str, *, path: str = "type") -> Callable:
-        _load_plugins()
+        _first_use()
         if name not in self._items:
             raise ConfigError(
                 f"{path}: unknown {self.kind} {name!r}{near_misses(name, self._items)} "
@@ -56,11 +60,11 @@ class Registry:
         return self._origin[name]
 
     def names(self) -> list[str]:
-        _load_plugins()
+        _first_use()
         return sorted(self._items)
 
     def __contains__(self, name: str) -> bool:
-        _load_plugins()
+        _first_use()
         return name in self._items
 
     def build(self, node: Any, *, path: str = "", **extra) -> Any:
@@ -110,25 +114,24 @@ def _to_plain(node):
     return node
 
 
-_PLUGINS_LOADED = [False]
-BUILTIN_MODULES = ("meshret.sensors", "meshret.fields", "meshret.nets", "meshret.losses", "meshret.data.library",
-                   "meshret.metrics")
+_LOADERS: list[Callable[[], None]] = []
+_LOADED = [False]
 
 
-def _load_plugins() -> None:
-    """Import the built-in component modules, then entry-point plugins, once (see :mod:`meshret.plugins`)."""
-    if _PLUGINS_LOADED[0]:
+def on_first_use(loader: Callable[[], None]) -> Callable[[], None]:
+    """Run ``loader()`` once before the first lookup in any registry (at once if that has happened)."""
+    _LOADERS.append(loader)
+    if _LOADED[0]:
+        loader()
+    return loader
+
+
+def _first_use() -> None:
+    if _LOADED[0]:
         return
-    _PLUGINS_LOADED[0] = True
-    import importlib
-
-    for mod in BUILTIN_MODULES:
-        importlib.import_module(mod)
-    try:
-        from . import plugins
-    except ImportError:
-        return
-    plugins.autoload()
+    _LOADED[0] = True
+    for loader in list(_LOADERS):
+        loader()
 
 
 class origin:

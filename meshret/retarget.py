@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from .data.bank import CharacterBank
+from .bank import CharacterBank
 from .errors import CheckpointError, MeshretError
 from .motion import Motion
 from .nets.retargeter import retarget_root

@@ -29,6 +29,10 @@ END_EFFECTORS: tuple[str, ...] = ("LeftHand", "RightHand", "LeftFoot", "RightFoo
 #: Body parts of the paper's interaction groups, by integer label.
 BODY_PARTS: tuple[str, ...] = ("torso", "head", "left_arm", "right_arm", "left_leg", "right_leg")
 PART_INDEX: dict[str, int] = {name: i for i, name in enumerate(BODY_PARTS)}
+#: The arm parts (hands included): penetration and the contact metric's hand/body split read them.
+ARM_PARTS: tuple[int, ...] = (PART_INDEX["left_arm"], PART_INDEX["right_arm"])
+#: The bones whose sensors observe contacts (the Contact Error's hand sensors), by name.
+HAND_BONES: tuple[str, ...] = ("LeftHand", "RightHand")
 
 #: Body part of every canonical joint (a vertex dominated by the joint gets this label).
 JOINT_PART: tuple[str, ...] = (

@@ -86,7 +86,7 @@ def table_rows(stdout: str) -> list[list[str]]:
 
 # -- fast: expansion, names, macros, sorting -------------------------------------------------------------
 def test_dry_run_prints_the_six_ablation_commands(tmp_path):
-    proc = run_sweep_cli([str(ROOT / "sweeps" / "ablations.yaml"), "--dry-run", "trainer.max_steps=2"], tmp_path)
+    proc = run_sweep_cli(["ablations", "--dry-run", "trainer.max_steps=2"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
     assert len(lines) == 6
@@ -192,7 +192,7 @@ def test_proximal_ratio_sweep_runs_five_offline_runs_in_one_group(tiny_data_root
            "WANDB_CACHE_DIR": str(wandb_home / "cache"), "WANDB_DATA_DIR": str(wandb_home / "data"),
            "WANDB_SILENT": "true"}
     summary = tmp_path / "summary.json"
-    proc = run_sweep_cli([str(ROOT / "sweeps" / "proximal_ratio.yaml"), *overrides, "--summary-json", str(summary)],
+    proc = run_sweep_cli(["proximal_ratio", *overrides, "--summary-json", str(summary)],
                          tmp_path, extra_env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
@@ -212,6 +212,14 @@ def test_proximal_ratio_sweep_runs_five_offline_runs_in_one_group(tiny_data_root
     infos = {f.name: offline_run_info(f) for f in folders}
     assert {i["group"] for i in infos.values()} == {"proximal_ratio"}
     assert sorted(i["name"] for i in infos.values()) == sorted(PROXIMAL)
+    by_folder = {r[4]: float(r[3]) for r in rows}
+    copies = set()
     for f in folders:
         assert infos[f.name]["name"] == f.name.rsplit("-", 2)[0]  # <recipe>-<date>-<time>
-        assert json.loads((f / "metrics.json").read_text())["val/contact_error"] >= 0
+        metrics = json.loads((f / "metrics.json").read_text())
+        # the table shows each run's own logged value
+        assert metrics["val/contact_error"] == pytest.approx(by_folder[str(f)], rel=1e-5, abs=1e-9)
+        copies.add(round(metrics["val/contact_error_copy"], 6))
+    # the Copy row (the source rotations on the target) does not depend on the network or its field:
+    # the same validation pairs give the same Copy contact error in all five runs
+    assert len(copies) == 1

@@ -48,9 +48,8 @@ def rows(kinds=None) -> list[tuple[str, str, str]]:
 
 def run(args) -> int:
     from .. import plugins
-    from ..registry import _load_plugins
 
-    _load_plugins()
+    plugins.load_all()
     if args.plugin:
         plugins.import_module_plugins(args.plugin)
     kinds = [resolve_kind(k) for k in args.kind] if args.kind else None

@@ -53,7 +53,7 @@ def run(args) -> int:
               f"{cfg.fps:g} fps; (body, clip) pairs left out: {left_out}; "
               f"built in {index['build_seconds']} s, this call took {time.time() - t0:.1f} s")
         return 0
-    from ..data.show import contact_sheet
+    from ..render.dataset import contact_sheet
 
     out = contact_sheet(folder, args.out, action=args.action)
     print(f"wrote {out}")

@@ -82,7 +82,7 @@ def run(args) -> int:
     if args.sensors:
         from .. import io
         from ..sensors import extract_sensors
-        from ..sensors.render import render_sensors
+        from ..render.sensors import render_sensors
 
         ch = io.load_character(args.path, mapping=args.mapping)
         motion = io.load_motion(args.motion) if args.motion else None

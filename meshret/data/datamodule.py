@@ -4,7 +4,7 @@ Training items: a random seen clip, a random window of ``window`` frames (30 at 
 character that is the source itself with probability ``p_same`` (0.5 in the paper) and otherwise a
 random other seen character. Validation items are fixed (seeded) windows per evaluation split with the
 ground-truth target motion where the library has it. Items carry character *indices*; the geometry
-(sensors, skeletons) is in the :class:`~meshret.data.bank.CharacterBank`.
+(sensors, skeletons) is in the :class:`~meshret.bank.CharacterBank`.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
+from ..bank import CharacterBank
 from ..registry import DATASETS
-from .bank import CharacterBank
 from .library import MotionLibrary
 from .splits import SPLITS, Split, make_split
 

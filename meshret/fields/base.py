@@ -120,6 +120,13 @@ class FieldValue(Mapping):
         return f"FieldValue({shapes}; columns={self.columns})"
 
 
+def field_part(group, name: str) -> torch.Tensor:
+    """``group.name`` for a field group object (:class:`GroupField`), or ``group[name]`` for a mapping."""
+    if isinstance(group, Mapping):
+        return group[name]
+    return getattr(group, name)
+
+
 def _parse_groups(groups) -> "OrderedDict[str, tuple[str, ...]]":
     if groups is None:
         groups = PAPER_GROUPS

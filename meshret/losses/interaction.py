@@ -14,7 +14,7 @@ from typing import Sequence
 import torch
 
 from ..errors import ConfigError
-from ..nets.dmi_encoder import field_part
+from ..fields.base import field_part
 from ..registry import LOSSES
 from .base import Loss
 

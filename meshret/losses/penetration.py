@@ -19,10 +19,8 @@ from __future__ import annotations
 import torch
 
 from ..registry import LOSSES
-from ..skeleton import PART_INDEX
+from ..skeleton import ARM_PARTS
 from .base import Loss
-
-ARM_PARTS = (PART_INDEX["left_arm"], PART_INDEX["right_arm"])
 
 
 def proxy_signed_distance(points, surf_points, surf_normals, surf_valid=None, reach=None):

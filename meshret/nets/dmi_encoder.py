@@ -32,17 +32,11 @@ from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from ..errors import InvalidValueError
+from ..fields.base import field_part
 from ..registry import ENCODERS
 from .pointnet import PointNet, SemanticEmbedding
 
 DMI_GROUPS: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
-
-
-def field_part(group, name: str) -> torch.Tensor:
-    """``group.name`` for a field group object, or ``group[name]`` for a mapping."""
-    if isinstance(group, Mapping):
-        return group[name]
-    return getattr(group, name)
 
 
 @ENCODERS.register("dmi_pointnet")

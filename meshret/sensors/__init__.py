@@ -8,8 +8,7 @@ from . import layouts  # noqa: F401  (registers the layouts)
 from .bones import BONE_INDEX, BONES, Bone, bone_endpoints
 from .fk import pose_sensors
 from .layouts import CoordsLayout, GridLayout, SensorLayout, as_layout
-from .render import render_sensors
 from .scs import Association, SensorSet, extract_sensors
 
 __all__ = ["BONES", "BONE_INDEX", "Bone", "bone_endpoints", "SensorLayout", "GridLayout", "CoordsLayout",
-           "as_layout", "Association", "SensorSet", "extract_sensors", "pose_sensors", "render_sensors"]
+           "as_layout", "Association", "SensorSet", "extract_sensors", "pose_sensors"]

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import torch
 
+from ..data.procedural import load_index, load_procedural_character, load_procedural_clips
 from ..kinematics import forward_kinematics, skin, skinning_transforms
 from ..skeleton import CANONICAL_PARENTS
-from .procedural import load_index, load_procedural_character, load_procedural_clips
 
 
 def posed_vertices(character, rotations, root):
@@ -22,7 +22,7 @@ def posed_vertices(character, rotations, root):
 
 
 def contact_sheet(folder, out, action: str = "clap", frames: int = 4, bodies: int = 3) -> Path:
-    from ..render import render_panels
+    from .mesh import render_panels
 
     index = load_index(folder)
     names = [c["name"] for c in index["characters"]]

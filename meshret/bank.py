@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..skeleton import JOINT_INDEX
+from .skeleton import JOINT_INDEX
 
 
 @dataclass
@@ -38,7 +38,7 @@ class CharacterBank:
 
     @classmethod
     def from_characters(cls, characters, layout="paper") -> "CharacterBank":
-        from ..sensors import extract_sensors
+        from .sensors import extract_sensors
 
         chars = list(characters)
         sets = [extract_sensors(c, layout) for c in chars]

@@ -1,6 +1,6 @@
 """Visual check of the sensors (and of one observer's DMI pairs), headless (matplotlib Agg).
 
-    python -m meshret.sensors.render CHARACTER.npz OUT.png [--motion CLIP.bvh --frame N] [--layout paper]
+    meshret inspect CHARACTER --sensors OUT.png [--motion CLIP.bvh --frame N]
 
 Panels: the rest mesh from the front (x right, y up, as seen from the +Z side the character faces)
 and from its left side (z right); valid sensors green with short normal ticks, invalid sensors red
@@ -11,7 +11,6 @@ the left hand (nearest pairs blue, farthest orange).
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
@@ -19,14 +18,14 @@ import numpy as np
 import torch
 
 from ..kinematics import forward_kinematics, skin, skinning_transforms
-from .scs import SensorSet, sensor_rays
+from ..sensors.scs import SensorSet, sensor_rays
 
 _VIEWS = (("front", 0, 1), ("side", 2, 1))  # (name, horizontal axis, vertical axis)
 
 
 def _observer(sensor_set: SensorSet, observers: torch.Tensor) -> int:
     """A valid left-hand observer (the palm-side sensor at mid hand if valid), as a position in ``observers``."""
-    from .bones import BONE_INDEX
+    from ..sensors.bones import BONE_INDEX
 
     hand = BONE_INDEX.get("LeftHand", -1)
     best, best_score = 0, -1.0
@@ -104,14 +103,14 @@ def render_sensors(character, sensor_set: SensorSet, path, motion=None, frame: i
 
 
 def _layout_of(sensor_set: SensorSet):
-    from .layouts import CoordsLayout
+    from ..sensors.layouts import CoordsLayout
 
     return CoordsLayout(sensor_set.coords, name="render")
 
 
 def _draw_posed(character, sensor_set, motion, frame, field, axes, step):
     from ..fields import DMIField
-    from .fk import pose_sensors
+    from ..sensors.fk import pose_sensors
 
     frame = int(frame) % motion.num_frames
     rot = motion.matrices()[frame:frame + 1][None]
@@ -148,27 +147,3 @@ def _draw_posed(character, sensor_set, motion, frame, field, axes, step):
                     f"({int(sensor_set.coords[i, 0])}, {float(sensor_set.coords[i, 1]):.2f}, "
                     f"{float(sensor_set.coords[i, 2]):.2f})")
     axes[0].legend(loc="lower center", fontsize=7)
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("character")
-    ap.add_argument("out")
-    ap.add_argument("--motion")
-    ap.add_argument("--frame", type=int, default=0)
-    ap.add_argument("--layout", default="paper")
-    args = ap.parse_args(argv)
-    import meshret
-
-    from .scs import extract_sensors
-
-    ch = meshret.load_character(args.character)
-    s = extract_sensors(ch, args.layout)
-    motion = meshret.load_motion(args.motion) if args.motion else None
-    out = render_sensors(ch, s, args.out, motion=motion, frame=args.frame)
-    print(f"wrote {out} ({out.stat().st_size / 1024:.0f} kB)")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())
