@@ -18,15 +18,16 @@ import lightning as L
 import torch
 
 from . import __version__
-from .data.bank import CharacterBank
+from .bank import CharacterBank
 from .data.splits import SPLITS
+from .kinematics import forward_kinematics
 from .losses import LossSet
 from .losses.adversarial import discriminator_loss
+from .metrics.inputs import MetricInputs, build_metrics, merged
 from .registry import DISCRIMINATORS, ENCODERS, FIELDS, SENSOR_LAYOUTS
 from .rotations import rotation_6d_to_matrix
 from .sensors import pose_sensors
-from .sensors.bones import BONE_INDEX
-from .skeleton import CANONICAL_PARENTS, PART_INDEX
+from .skeleton import CANONICAL_PARENTS
 
 CHECKPOINT_FORMAT = 1
 
@@ -73,13 +74,16 @@ class MeshRetTask(L.LightningModule):
         self.losses = LossSet(self.recipe["losses"])
 
     def configure_metrics(self) -> None:
-        hands = torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]])
-        coords = self.layout.coords()
-        parts = self.layout.parts()
-        hand = torch.isin(coords[:, 0].long(), hands)
-        arms = (parts == PART_INDEX["left_arm"]) | (parts == PART_INDEX["right_arm"])
-        self._hand_sensors = hand.nonzero()[:, 0]
-        self._body_sensors = (~arms).nonzero()[:, 0]
+        """The recipe's ``metrics:`` (:mod:`meshret.metrics.inputs`) that validation can feed: those
+        needing posed meshes (``penetration``) are left to ``meshret evaluate`` (the bank holds no
+        meshes). Contact sensors: the hands and the non-arm parts, by bone name in the layout."""
+        self._hand_sensors, self._body_sensors = self.layout.contact_groups()
+        probe = MetricInputs(joints=torch.zeros(1), height=torch.zeros(1), joints_gt=torch.zeros(1),
+                             src_sensors=torch.zeros(1), tgt_sensors=torch.zeros(1), observers=self._hand_sensors,
+                             targets=self._body_sensors, valid_src=torch.zeros(1), valid_tgt=torch.zeros(1),
+                             radius_src=torch.zeros(1), radius_tgt=torch.zeros(1))
+        built = build_metrics(self.recipe.get("metrics"))
+        self.val_metric_names = [k for k, m in built.items() if m.accepts(probe)]
 
     # -- setup ----------------------------------------------------------------------------------------
     def setup(self, stage=None) -> None:
@@ -141,9 +145,8 @@ class MeshRetTask(L.LightningModule):
 
     def _clip(self, opt):
         val = float(self.recipe.get("optim", {}).get("grad_clip", 0) or 0)
-        if val:
-            params = [p for g in opt.param_groups for p in g["params"] if p.grad is not None]
-            torch.nn.utils.clip_grad_norm_(params, val)
+        if val:  # through Lightning: unscales first under mixed precision
+            self.clip_gradients(opt, gradient_clip_val=val, gradient_clip_algorithm="norm")
 
     def configure_optimizers(self):
         o = self.recipe.get("optim", {})
@@ -153,99 +156,77 @@ class MeshRetTask(L.LightningModule):
         return [opt_g, opt_d]
 
     # -- validation -----------------------------------------------------------------------------------
+    #: validation rows: the network's output ("") and Copy ("_copy", the source rotations on the target)
+    VAL_ROWS = ("", "_copy")
+
     def on_validation_epoch_start(self) -> None:
-        self._val_acc: dict[str, list[float]] = {}
+        from torchmetrics import MeanMetric
 
-    def _accumulate(self, key: str, total: float, count: float) -> None:
-        acc = self._val_acc.setdefault(key, [0.0, 0.0])
-        acc[0] += total
-        acc[1] += count
+        names = self.val_split_names()
+        self._val_losses: dict[tuple[str, str], MeanMetric] = {}
+        self._val_metrics = {(s, row): build_metrics(self.recipe.get("metrics")) for s in names for row in self.VAL_ROWS}
+        for group in self._val_metrics.values():
+            for k in [k for k in group if k not in self.val_metric_names]:
+                del group[k]
+            for m in group.values():
+                m.to(self.device)
+        self._mean_metric = MeanMetric
 
-    def contact_error_batch(self, posed_src, posed_tgt, src: dict, tgt: dict) -> tuple[float, int]:
-        """Summed appendix-B contact error and pair count over a batch (hand sensors vs body sensors)."""
-        from .metrics.contact import contact_error
+    def _val_loss(self, split: str, key: str, value, weight: int) -> None:
+        m = self._val_losses.get((split, key))
+        if m is None:
+            m = self._val_losses[(split, key)] = self._mean_metric().to(self.device)
+        m.update(torch.as_tensor(value, dtype=torch.float32, device=self.device).detach(), weight)
 
-        err_sum, n_sum = 0.0, 0
-        for b in range(posed_src.shape[0]):
-            err, n = contact_error(posed_src[b, :, :, 0], posed_tgt[b, :, :, 0], self._hand_sensors, self._body_sensors,
-                                   src["sensor_valid"][b], tgt["sensor_valid"][b], src["arm_radius"][b],
-                                   tgt["arm_radius"][b])
-            err_sum += float(err) * int(n)
-            n_sum += int(n)
-        return err_sum, n_sum
+    def metric_inputs(self, batch, ctx: dict, q: torch.Tensor, posed: torch.Tensor) -> MetricInputs:
+        """The batch's retargeted clips (rotations ``q`` (B, T, 22, 6), posed target sensors) for the metrics."""
+        tgt, src = ctx["tgt"], ctx["src"]
+        offs = tgt["offsets"][:, None]
+        _, joints = forward_kinematics(rotation_6d_to_matrix(q), ctx["root_pred"], offs, CANONICAL_PARENTS)
+        joints_gt = None
+        if batch["has_gt"].any():
+            _, joints_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"]), batch["root_gt"], offs,
+                                              CANONICAL_PARENTS)
+        return MetricInputs(joints=joints, height=tgt["height"], fps=30.0, joints_gt=joints_gt, has_gt=batch["has_gt"],
+                            src_sensors=ctx["posed_src"][..., 0], tgt_sensors=posed[..., 0],
+                            observers=self._hand_sensors, targets=self._body_sensors, valid_src=src["sensor_valid"],
+                            valid_tgt=tgt["sensor_valid"], radius_src=src["arm_radius"], radius_tgt=tgt["arm_radius"])
 
     def validation_step(self, batch, batch_idx, dataloader_idx=0):
         split = self.val_split_names()[dataloader_idx]
         ctx = self.loss_context(batch)
         total, parts = self.losses(ctx)
         B = batch["q_src"].shape[0]
-        if batch_idx == 0 and dataloader_idx == 0:
-            self._val_clip = {k: batch[k][0].detach().cpu() for k in ("src", "tgt", "q_src", "root_src")}
-            self._val_clip.update(q_pred=ctx["q_pred"][0].detach().cpu(), root_pred=ctx["root_pred"][0].detach().cpu())
-        self._accumulate(f"{split}/loss", float(total) * B, B)
+        self._val_loss(split, "loss", total, B)
         for k, v in parts.items():
             if "/" not in k and k != "total":
-                self._accumulate(f"{split}/{k}", float(v) * B, B)
-        tgt, src = ctx["tgt"], ctx["src"]
+                self._val_loss(split, k, v, B)
+        tgt = ctx["tgt"]
         posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], rotation_6d_to_matrix(batch["q_src"]),
                                   ctx["root_pred"], tgt["offsets"], CANONICAL_PARENTS)
-        for suffix, posed in (("", ctx["posed_pred"]), ("_copy", posed_copy)):
-            e, n = self.contact_error_batch(ctx["posed_src"], posed, src, tgt)
-            self._accumulate(f"{split}/contact_error{suffix}", e, n)
-        if batch["has_gt"].any():
-            from .kinematics import forward_kinematics
-
-            gt = batch["has_gt"]
-            offs = tgt["offsets"][gt][:, None]
-            _, p_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"][gt]), batch["root_gt"][gt], offs,
-                                         CANONICAL_PARENTS)
-            for suffix, q in (("", ctx["q_pred"]), ("_copy", batch["q_src"])):
-                _, p_hat = forward_kinematics(rotation_6d_to_matrix(q[gt]), ctx["root_pred"][gt], offs, CANONICAL_PARENTS)
-                h = tgt["height"][gt][:, None, None]
-                mse = (((p_gt - p_hat) ** 2).sum(-1) / h).mean(dim=(1, 2))
-                self._accumulate(f"{split}/mse{suffix}", float(mse.sum()), int(gt.sum()))
+        for row, q, posed in (("", ctx["q_pred"], ctx["posed_pred"]), ("_copy", batch["q_src"], posed_copy)):
+            inputs = self.metric_inputs(batch, ctx, q, posed)
+            for metric in self._val_metrics[(split, row)].values():
+                if metric.accepts(inputs):
+                    metric.feed(inputs)
+        return {"q_pred": ctx["q_pred"], "root_pred": ctx["root_pred"]}
 
     def on_validation_epoch_end(self) -> None:
-        overall: dict[str, list[float]] = {}
-        for key, (total, count) in sorted(self._val_acc.items()):
-            if count:
-                self.log(f"val/{key}", total / count, sync_dist=True)
-            metric = key.split("/", 1)[1]
-            o = overall.setdefault(metric, [0.0, 0.0])
-            o[0] += total
-            o[1] += count
-        for metric, (total, count) in overall.items():
-            if count:
-                self.log(f"val/{metric}", total / count, prog_bar=metric == "contact_error", sync_dist=True)
-        self.log_clip()
-
-    def log_clip(self) -> None:
-        """One rendered clip (source beside retargeted target) per validation, to wandb when it is the logger."""
-        clip = getattr(self, "_val_clip", None)
-        logger = self.logger if self._trainer is not None else None
-        if clip is None or logger is None or type(logger).__name__ != "WandbLogger":
-            return
-        dm = getattr(self.trainer, "datamodule", None)
-        library = getattr(dm, "library", None)
-        if library is None or self.bank is None:
-            return
-        import wandb
-
-        from .render.video import clip_frames
-
-        src = library.characters[self.bank.names[int(clip["src"])]]
-        tgt = library.characters[self.bank.names[int(clip["tgt"])]]
-        import tempfile
-        from pathlib import Path
-
-        import imageio.v3 as iio
-
-        frames = clip_frames(src, clip["q_src"], clip["root_src"], tgt, clip["q_pred"], clip["root_pred"], max_frames=8,
-                             height=160)
-        # wandb.Video needs moviepy for raw arrays; a GIF file written with imageio does not
-        gif = Path(tempfile.mkdtemp(prefix="meshret-clip-")) / f"val_{self.global_step}.gif"
-        iio.imwrite(gif, frames, duration=125, loop=0)
-        logger.experiment.log({"val/clip": wandb.Video(str(gif), format="gif"), "trainer/global_step": self.global_step})
+        """``val/<split>/<key>`` per split and ``val/<key>`` pooled over the splits (torchmetrics states
+        summed over processes: every mean is weighted by what it averages over)."""
+        over: dict[str, list] = {}
+        for (split, key), m in sorted(self._val_losses.items()):
+            self.log(f"val/{split}/{key}", m.compute())
+            over.setdefault(key, []).append(m)
+        for (split, row), group in sorted(self._val_metrics.items()):
+            for name, m in group.items():
+                if m.seen():
+                    self.log(f"val/{split}/{name}{row}", m.compute())
+                over.setdefault(f"{name}{row}", []).append(m)
+        for key, ms in over.items():
+            m = merged(ms)
+            if not hasattr(m, "seen") or m.seen():
+                self.log(f"val/{key}", m.compute(), prog_bar=key == "contact_error")
 
     # -- checkpoints ----------------------------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict) -> None:

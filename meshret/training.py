@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from .atomic import atomic_torch_save, atomic_write_text
+from .data.build import make_datamodule  # noqa: F401  (also the name benchmarks use)
 from .errors import ConfigError
 
 
@@ -34,17 +35,6 @@ def import_plugins(modules) -> None:
     from .plugins import import_module_plugins
 
     import_module_plugins(modules)
-
-
-def make_datamodule(recipe: dict):
-    from .data.datamodule import RetargetDataModule
-
-    d = dict(recipe["data"])
-    try:
-        return RetargetDataModule(dataset=d.pop("dataset"), split=d.pop("split", None), layout=recipe.get("layout", "paper"),
-                                  seed=int(recipe.get("seed", 0)), **d)
-    except TypeError as exc:
-        raise ConfigError(f"data: {exc}") from exc
 
 
 def make_logger(recipe: dict, run_dir: Path, run_name: str):
@@ -74,6 +64,7 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     from lightning.pytorch.callbacks import ModelCheckpoint
     from omegaconf import OmegaConf
 
+    from .callbacks import ValidationClip
     from .task import MeshRetTask
 
     import_plugins(recipe.get("plugins"))
@@ -100,9 +91,12 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     task = MeshRetTask(recipe, bank=dm.bank)
     t = dict(recipe.get("trainer", {}))
     ck = dict(recipe.get("checkpoint", {}))
+    # the best checkpoint by the validation contact error (kept beside last.ckpt)
     callbacks = [ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=bool(ck.get("save_last", True)),
                                  every_n_train_steps=int(ck.get("every_n_train_steps", 0)) or None, save_top_k=-1
-                                 if ck.get("every_n_train_steps") else 1, filename="{epoch}-{step}")]
+                                 if ck.get("every_n_train_steps") else 1, filename="{epoch}-{step}",
+                                 monitor=ck.get("monitor", "val/contact_error"), mode=ck.get("mode", "min")),
+                 ValidationClip()]
     logger = make_logger(recipe, run_dir, run_dir.name)
     try:
         trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=callbacks,

@@ -4,11 +4,15 @@ import json
 import re
 
 import pytest
+import torch
 
 from meshret.data.splits import SPLITS
-from meshret.evaluate import METRICS, aggregate, format_table, pair_rows, to_markdown, write_outputs
+from meshret.evaluate import columns, format_table, pair_rows, pool_tables, to_markdown, write_outputs
+from meshret.metrics.inputs import build_metrics
 from tests.conftest import TINY_DATA, TINY_MODEL, TINY_TRAINER
 from tests.test_fit_cli import run_cli
+
+METRICS = [k for k, _, _ in columns()]
 
 
 def plus(overrides):
@@ -16,19 +20,27 @@ def plus(overrides):
     return [o if o.startswith("+") else "+" + o for o in overrides]
 
 
-def stat(value, n):
-    return {"value": value, "n": n}
+def held(metric, value, n):
+    """``metric`` with its states as if fed items averaging ``value`` (as shown, ``scale``d) over ``n``;
+    left unfed when ``value`` is None."""
+    if value is None:
+        return metric
+    sums = [k for k in metric._defaults if k not in (metric.count_state, "inputs_seen")]
+    assert len(sums) == 1, sums
+    setattr(metric, sums[0], torch.tensor(value / metric.scale * n, dtype=torch.float64))
+    setattr(metric, metric.count_state, torch.tensor(n))
+    metric.inputs_seen = torch.tensor(1)
+    return metric
 
 
 def record(split, **rows):
-    full = {r: {m: stat(None, 0) for m in METRICS} for r in rows}
-    for r, metrics in rows.items():
-        full[r].update({m: stat(*v) for m, v in metrics.items()})
-    return {"split": split, "rows": full}
+    """``(split, {row: {key: metric}})`` as :func:`pool_tables` takes them; unnamed metrics unfed."""
+    return split, {r: {k: held(m, *metrics.get(k, (None, 0))) for k, m in build_metrics(None).items()}
+                   for r, metrics in rows.items()}
 
 
 # -- aggregation ---------------------------------------------------------------------------------------
-def test_aggregate_pools_within_a_split_and_averages_splits():
+def test_pool_tables_pool_within_a_split_and_average_splits():
     pairs = [
         record("UC+UM", Source={"contact_error": (0.0, 10), "jitter": (1.0, 100)},
                Copy={"mse": (2.0, 30), "contact_error": (1.0, 10), "penetration": (4.0, 5), "jitter": (3.0, 100)}),
@@ -37,7 +49,7 @@ def test_aggregate_pools_within_a_split_and_averages_splits():
         record("SC+SM", Source={"contact_error": (0.0, 0), "jitter": (4.0, 10)},
                Copy={"mse": (1.0, 10), "contact_error": (0.0, 0), "penetration": (2.0, 5), "jitter": (6.0, 10)}),
     ]
-    out = aggregate(pairs, ["Source", "Copy"])
+    out = pool_tables(pairs, ["Source", "Copy"], METRICS)
     assert set(out["splits"]) == set(SPLITS)
     uc = out["splits"]["UC+UM"]
     assert uc["Copy"]["mse"] == pytest.approx(2.0)  # the pair without ground truth is skipped
@@ -89,7 +101,7 @@ def test_table_markdown_and_json_hold_the_same_numbers(tmp_path):
     pairs = [record(s, Source={"contact_error": (0.0, 5), "penetration": (1.5, 4), "jitter": (0.25, 9)},
                     Copy={"mse": (0.123456, 7), "mse_lc": (0.01, 7), "contact_error": (1.7, 5),
                           "penetration": (5.26, 4), "jitter": (0.3, 9)}) for s in SPLITS[:3]]
-    result = {**aggregate(pairs, ["Source", "Copy"]), "pairs": pairs, "meta": {"rows": ["Source", "Copy"]}}
+    result = {**pool_tables(pairs, ["Source", "Copy"], METRICS), "meta": {"rows": ["Source", "Copy"]}}
     text = format_table(result)
     _check_table_matches(result, text)
     assert "== SC+SM" in text  # a split without pairs is still shown
@@ -106,7 +118,7 @@ def test_table_markdown_and_json_hold_the_same_numbers(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_library(tiny_data_root):
     from meshret.config import load_recipe, to_plain
-    from meshret.training import make_datamodule
+    from meshret.data.build import make_datamodule
 
     dm = make_datamodule(to_plain(load_recipe("meshret", plus(TINY_DATA))))
     dm.setup()

@@ -23,9 +23,11 @@ mesh is invalid); a sensor paired with itself is skipped.
 from __future__ import annotations
 
 import torch
-from torchmetrics import Metric
-
 from ..registry import METRICS
+from .inputs import ClipMetric, MetricInputs
+
+#: A source contact: a hand-body sensor pair closer than this many arm radii (the arm diameter).
+CONTACT_RADII = 2.0
 
 
 def _valid(v, shape_ts) -> torch.Tensor:
@@ -43,7 +45,7 @@ def _valid(v, shape_ts) -> torch.Tensor:
 
 def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
                       radius_src: float = 1.0, radius_tgt: float = 1.0, frames_per_step: int = 64,
-                      return_frames: bool = False):
+                      return_frames: bool = False, return_index: bool = False):
     """Normalised distances of the source contact pairs in the source and the retargeted motion.
 
     Args:
@@ -54,6 +56,8 @@ def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, vali
         radius_src, radius_tgt: arm radii R_A, R_B, cm.
         frames_per_step: frames handled at once (bounds the (T, K, L) temporaries).
         return_frames: also return each pair's frame index in its clip, (n_pairs,) int64.
+        return_index: also return each pair's ``(clip, frame, k, l)`` (n_pairs, 4) int64, ``k`` and ``l``
+            positions in ``observers`` and ``targets`` (instead of the frames).
 
     Returns:
         ``a``, ``b``: (n_pairs,) normalised distances ``‖d_A‖ / R_A`` and ``‖d̂_B‖ / R_B`` of every
@@ -83,11 +87,15 @@ def contact_distances(src_pos, tgt_pos, observers, targets, valid_src=None, vali
         dB = torch.cdist(tgt[:, sl, obs], tgt[:, sl, tar]) / radius_tgt
         v = valid[:, sl]
         ok = v[..., obs, None] & v[..., None, tar] & not_self
-        contact = ok & (dA < 2.0)
+        contact = ok & (dA < CONTACT_RADII)
         a_all.append(dA[contact])
         b_all.append(dB[contact])
-        if return_frames:
+        if return_index:
+            f_all.append(contact.nonzero() + torch.tensor([0, s, 0, 0], device=dev))
+        elif return_frames:
             f_all.append(contact.nonzero()[:, 1] + s)
+    if return_index:
+        return torch.cat(a_all), torch.cat(b_all), torch.cat([torch.zeros(0, 4, dtype=torch.int64, device=dev)] + f_all[1:])
     if return_frames:
         return torch.cat(a_all), torch.cat(b_all), torch.cat(f_all)
     return torch.cat(a_all), torch.cat(b_all)
@@ -139,7 +147,7 @@ def kept_contacts_per_frame(src_pos, tgt_pos, observers, targets, valid_src=None
 
 
 @METRICS.register("contact_error")
-class ContactError(Metric):
+class ContactError(ClipMetric):
     """Contact Error accumulated over clips: sum of per-pair errors over the number of contact pairs.
 
     ``update(src_pos, tgt_pos, observers, targets, valid_src, valid_tgt, radius_src, radius_tgt)``
@@ -150,6 +158,9 @@ class ContactError(Metric):
     is_differentiable = False
     higher_is_better = False
     full_state_update = False
+    needs = ("src_sensors", "tgt_sensors", "observers", "targets", "radius_src", "radius_tgt")
+    label, unit = "Contact Error", "arm radii squared"
+    count_state = "pairs"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -165,6 +176,13 @@ class ContactError(Metric):
                                  float(radius_src), float(radius_tgt))
         self.error_sum += lost_contact_errors(a, b).double().sum().to(self.error_sum.device)
         self.pairs += a.numel()
+
+    def update_inputs(self, x: MetricInputs) -> None:
+        """Clip by clip (each with its own radii and validity)."""
+        for b in range(x.src_sensors.shape[0]):
+            self.update(x.src_sensors[b], x.tgt_sensors[b], x.observers, x.targets,
+                        None if x.valid_src is None else x.valid_src[b], None if x.valid_tgt is None else x.valid_tgt[b],
+                        float(x.radius_src[b]), float(x.radius_tgt[b]))
 
     def compute(self) -> torch.Tensor:
         if self.pairs == 0:

@@ -18,9 +18,9 @@ jitter equals the source's exactly; whatever a retargeter adds shows as a ratio 
 from __future__ import annotations
 
 import torch
-from torchmetrics import Metric
 
 from ..registry import METRICS
+from .inputs import ClipMetric, MetricInputs
 
 
 def joint_accelerations(positions: torch.Tensor, fps: float) -> torch.Tensor:
@@ -60,12 +60,14 @@ def rotation_jitter(global_rotations: torch.Tensor, fps: float = 30.0) -> torch.
 
 
 @METRICS.register("jitter")
-class Jitter(Metric):
+class Jitter(ClipMetric):
     """``update(positions, height, fps)`` with (*B, T, J, 3) global joint positions; mean over joints and frames."""
 
     is_differentiable = True
     higher_is_better = False
     full_state_update = False
+    needs = ("joints", "height")
+    label, unit = "Jitter", "1/s^2 (joint acceleration over height)"
 
     def __init__(self, fps: float = 30.0, **kwargs):
         super().__init__(**kwargs)
@@ -78,6 +80,9 @@ class Jitter(Metric):
                           self.fps if fps is None else fps)
         self.value_sum += v.double().sum().to(self.value_sum.device)
         self.count += v.numel()
+
+    def update_inputs(self, x: MetricInputs) -> None:
+        self.update(x.joints, x.height, x.fps)
 
     def compute(self) -> torch.Tensor:
         if self.count == 0:

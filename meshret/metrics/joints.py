@@ -12,9 +12,9 @@ third of these values.)
 from __future__ import annotations
 
 import torch
-from torchmetrics import Metric
 
 from ..registry import METRICS
+from .inputs import ClipMetric, MetricInputs
 
 
 def _heights(height, lead: tuple[int, ...]) -> torch.Tensor:
@@ -48,7 +48,7 @@ def joint_mse(pred: torch.Tensor, gt: torch.Tensor, height, local: bool = False)
 
 
 @METRICS.register("mse")
-class JointMSE(Metric):
+class JointMSE(ClipMetric):
     """MSE accumulated over clips.
 
     ``update(pred, gt, height)`` with (*B, T, J, 3) joint positions and the height (a number or
@@ -58,6 +58,8 @@ class JointMSE(Metric):
     is_differentiable = True
     higher_is_better = False
     full_state_update = False
+    needs = ("joints", "joints_gt", "height")
+    label, unit = "MSE", "cm (squared joint error over height)"
 
     def __init__(self, local: bool = False, **kwargs):
         super().__init__(**kwargs)
@@ -71,6 +73,10 @@ class JointMSE(Metric):
         self.error_sum += e.double().sum().to(self.error_sum.device)
         self.count += e.numel()
 
+    def update_inputs(self, x: MetricInputs) -> None:
+        keep = slice(None) if x.has_gt is None else torch.as_tensor(x.has_gt, dtype=torch.bool).cpu()
+        self.update(x.joints[keep], x.joints_gt[keep], torch.as_tensor(x.height)[keep])
+
     def compute(self) -> torch.Tensor:
         if self.count == 0:
             return torch.tensor(0.0)
@@ -80,6 +86,8 @@ class JointMSE(Metric):
 @METRICS.register("mse_lc")
 class LocalJointMSE(JointMSE):
     """MSE^lc: :class:`JointMSE` on root-relative joint positions."""
+
+    label, unit = "MSE^lc", "cm (root-relative)"
 
     def __init__(self, local: bool = True, **kwargs):
         super().__init__(local=local, **kwargs)

@@ -38,13 +38,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torchmetrics import Metric
 
 from ..registry import METRICS
-from ..skeleton import PART_INDEX
+from .inputs import ClipMetric, MetricInputs
+from ..skeleton import ARM_PARTS
 from .winding import WindingTree, spatial_order
-
-ARM_PARTS: tuple[int, ...] = (PART_INDEX["left_arm"], PART_INDEX["right_arm"])
 
 
 @dataclass
@@ -258,7 +256,7 @@ def penetration_ratio(posed, faces, parts, arm_radius=None, **kwargs) -> torch.T
 
 
 @METRICS.register("penetration")
-class PenetrationRatio(Metric):
+class PenetrationRatio(ClipMetric):
     """Mean over frames of the per-frame penetration ratio (paper appendix B), lower is better.
 
     ``update(character, posed_vertices)`` with (T, V, 3) or (B, T, V, 3) vertices posed on that
@@ -268,6 +266,9 @@ class PenetrationRatio(Metric):
     is_differentiable = False
     higher_is_better = False
     full_state_update = False
+    any_of = ("penetration", "vertices")
+    label, unit, scale = "Penetration (%)", "% of arm vertices inside the body, mean over frames", 100.0
+    count_state = "frames"
 
     def __init__(self, beta: float = 1.5, **kwargs):
         super().__init__(**kwargs)
@@ -282,12 +283,26 @@ class PenetrationRatio(Metric):
             self._splits[key] = split_body(character.faces, character.parts, character.vertices)
         return self._splits[key]
 
-    def update(self, character, posed_vertices: torch.Tensor) -> None:
-        posed = torch.as_tensor(posed_vertices).detach().float().cpu().reshape(-1, character.num_vertices, 3)
-        r = penetration(posed, character.faces, character.parts, character.arm_radius, split=self._split(character),
-                        beta=self.beta).ratio
+    def update(self, character=None, posed_vertices: torch.Tensor | None = None, ratios=None) -> None:
+        """Measure ``posed_vertices`` on ``character``, or pool per-frame ``ratios`` measured before."""
+        if ratios is not None:
+            r = torch.as_tensor(ratios).detach().cpu().reshape(-1)
+        else:
+            posed = torch.as_tensor(posed_vertices).detach().float().cpu().reshape(-1, character.num_vertices, 3)
+            r = penetration(posed, character.faces, character.parts, character.arm_radius,
+                            split=self._split(character), beta=self.beta).ratio
         self.ratio_sum += r.double().sum().to(self.ratio_sum.device)
         self.frames += r.shape[0]
+
+    def update_inputs(self, x: MetricInputs) -> None:
+        """Measured ratios (``x.penetration``) are pooled as they are; else ``x.vertices`` are measured."""
+        if x.penetration is not None:
+            self.update(ratios=x.penetration)
+            return
+        if x.characters is None:
+            raise ValueError("penetration: posed vertices need their characters (MetricInputs.characters)")
+        for character, verts in zip(x.characters, x.vertices):
+            self.update(character, verts)
 
     def compute(self) -> torch.Tensor:
         if self.frames == 0:

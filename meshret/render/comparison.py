@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..metrics.contact import CONTACT_RADII
 from .mesh import view_matrix
 
 BODY_COLOR = (0.75, 0.78, 0.85)
@@ -43,8 +44,6 @@ LOST_TARGET_COLOR = (1.0, 0.55, 0.0)
 LOST_SOURCE_COLOR = (0.05, 0.72, 0.2)
 DEFAULT_VIEW = "three_quarter"
 
-#: contact: closer than this many arm radii in the source (the arm diameter)
-CONTACT_RADII = 2.0
 #: lost: the pair's distance grew by more than this many arm radii in the target
 LOST_RADII = 0.5
 
@@ -157,15 +156,13 @@ def _split(character):
     return _SPLITS[key]
 
 
-def sensor_groups(sensor_set) -> tuple[torch.Tensor, torch.Tensor]:
-    """Hand sensors (observers) and body sensors (targets, not on an arm), as the Contact Error metric."""
-    from ..sensors.bones import BONE_INDEX
-    from ..skeleton import PART_INDEX
+def sensor_groups(sensor_set, layout="paper") -> tuple[torch.Tensor, torch.Tensor]:
+    """Hand sensors (observers) and body sensors (targets, not on an arm) of a sensor set extracted
+    with ``layout``, as the Contact Error metric picks them (by bone name in the layout's table)."""
+    from ..sensors import as_layout
+    from ..sensors.layouts import contact_sensor_groups
 
-    bone = sensor_set.coords[:, 0].long()
-    hand = (bone == BONE_INDEX["LeftHand"]) | (bone == BONE_INDEX["RightHand"])
-    arms = (sensor_set.part == PART_INDEX["left_arm"]) | (sensor_set.part == PART_INDEX["right_arm"])
-    return hand.nonzero()[:, 0], (~arms).nonzero()[:, 0]
+    return contact_sensor_groups(sensor_set.coords, sensor_set.part, as_layout(layout).bones)
 
 
 def posed_sensor_points(character, sensor_set, R: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
@@ -179,21 +176,27 @@ def posed_sensor_points(character, sensor_set, R: torch.Tensor, root: torch.Tens
 
 
 def lost_contacts(src_pts: torch.Tensor, tgt_pts: torch.Tensor, observers, targets, valid: torch.Tensor,
-                  radius_src: float, radius_tgt: float, contact: float = CONTACT_RADII,
+                  radius_src: float, radius_tgt: float,
                   lost: float = LOST_RADII) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per frame and hand sensor: in contact in the source, contact lost in the target, worst partner.
+
+    The contact pairs are the Contact Error's (:func:`meshret.metrics.contact.contact_distances`,
+    closer than :data:`~meshret.metrics.contact.CONTACT_RADII` arm radii in the source).
 
     Args:
         src_pts, tgt_pts: (T, S, 3) posed sensors of the source and the target, cm.
         observers, targets: hand and body sensor indices.
         valid: (S,) sensors valid on both characters.
         radius_src, radius_tgt: arm radii, cm.
+        lost: a pair is lost where its distance grew by more than this many arm radii.
 
     Returns:
         ``in_contact`` (T, S) bool (hand sensors with a source contact), ``lost`` (T, S) bool (hand
         sensors with a lost contact pair) and ``partner`` (T, S) int (the body sensor of the pair
         that grew most, -1 where none was lost).
     """
+    from ..metrics.contact import contact_distances
+
     obs = torch.as_tensor(observers, dtype=torch.int64)
     tar = torch.as_tensor(targets, dtype=torch.int64)
     T, S = src_pts.shape[:2]
@@ -202,17 +205,20 @@ def lost_contacts(src_pts: torch.Tensor, tgt_pts: torch.Tensor, observers, targe
     partner = np.full((T, S), -1, dtype=np.int64)
     if obs.numel() == 0 or tar.numel() == 0:
         return in_contact, lost_mask, partner
-    ok = valid[obs][:, None] & valid[tar][None, :] & (obs[:, None] != tar[None, :])  # (K, L)
-    for s in range(0, T, 128):
-        a = torch.cdist(src_pts[s:s + 128, obs], src_pts[s:s + 128, tar]) / radius_src  # (t, K, L)
-        b = torch.cdist(tgt_pts[s:s + 128, obs], tgt_pts[s:s + 128, tar]) / radius_tgt
-        c = ok & (a < contact)
-        growth = torch.where(c, b - a, torch.full_like(a, -np.inf))
-        worst, arg = growth.max(-1)  # (t, K)
-        in_contact[s:s + 128, obs.numpy()] = c.any(-1).numpy()
-        gone = (worst > lost).numpy()
-        lost_mask[s:s + 128, obs.numpy()] = gone
-        partner[s:s + 128, obs.numpy()] = np.where(gone, tar.numpy()[arg.numpy()], -1)
+    a, b, idx = contact_distances(src_pts, tgt_pts, obs, tar, valid, valid, radius_src, radius_tgt, return_index=True)
+    frame, hand, body = idx[:, 1].numpy(), obs[idx[:, 2]].numpy(), tar[idx[:, 3]].numpy()
+    in_contact[frame, hand] = True
+    growth = (b - a).numpy()
+    gone = growth > lost
+    if gone.any():
+        # the pair that grew most per (frame, hand sensor): sort by growth, keep each key's last
+        f, h, t, g = frame[gone], hand[gone], body[gone], growth[gone]
+        order = np.lexsort((g, h, f))
+        f, h, t = f[order], h[order], t[order]
+        last = np.ones(len(f), dtype=bool)
+        last[:-1] = (f[1:] != f[:-1]) | (h[1:] != h[:-1])
+        lost_mask[f[last], h[last]] = True
+        partner[f[last], h[last]] = t[last]
     return in_contact, lost_mask, partner
 
 
@@ -353,7 +359,7 @@ def _prepare(source_char, source_clip, target_char, target_clip, frames, max_fra
         ss, st = _sensor_set(source_char, layout), _sensor_set(target_char, layout)
         ps = posed_sensor_points(source_char, ss, Rs[sel], rs[sel])
         pt = posed_sensor_points(target_char, st, Rt[sel], rt[sel])
-        obs, tar = sensor_groups(ss)
+        obs, tar = sensor_groups(ss, layout)
         in_contact, lost, partner = lost_contacts(ps, pt, obs, tar, ss.valid & st.valid, float(source_char.arm_radius),
                                                   float(target_char.arm_radius))
         clips[0].sensors, clips[1].sensors = ps.numpy(), pt.numpy()
@@ -380,7 +386,7 @@ def contact_scores(source_char, source_clip, target_char=None, target_clip=None,
         Rs, rs, _ = as_clip(source_clip)
     ss = _sensor_set(source_char, layout)
     ps = posed_sensor_points(source_char, ss, Rs, rs)
-    obs, tar = sensor_groups(ss)
+    obs, tar = sensor_groups(ss, layout)
     if what == "contact" and parts:
         keep = torch.isin(ss.part[tar], torch.tensor([PART_INDEX[p] for p in parts]))
         tar = tar[keep]

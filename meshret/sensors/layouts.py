@@ -41,6 +41,7 @@ import math
 import torch
 
 from ..registry import SENSOR_LAYOUTS
+from ..skeleton import ARM_PARTS, HAND_BONES
 from .bones import Bone, bone_parts, resolve_bones
 
 PAPER_LS = (0.0, 0.25, 0.5, 0.75)
@@ -76,8 +77,32 @@ class SensorLayout:
         h.update(repr(self.bones).encode())
         return f"{self.name}-{h.hexdigest()[:10]}"
 
+    def contact_groups(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(K,) hand sensors and (L,) body sensors of the Contact Error: see :func:`contact_sensor_groups`."""
+        return contact_sensor_groups(self.coords(), self.parts(), self.bones)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, sensors={self.num_sensors}, bones={self.num_bones})"
+
+
+def contact_sensor_groups(coords: torch.Tensor, parts: torch.Tensor, bones) -> tuple[torch.Tensor, torch.Tensor]:
+    """The Contact Error's sensor groups, chosen by bone *name* in the layout's own bone table.
+
+    Args:
+        coords: (S, 3) semantic coordinates ``(b, l, φ)``; ``b`` indexes ``bones``.
+        parts: (S,) body part of every sensor.
+        bones: the layout's bone table (:class:`~meshret.sensors.bones.Bone` records, or their names).
+
+    Returns:
+        ``(hands, body)``: (K,) long indices of the sensors on the bones named in
+        :data:`meshret.skeleton.HAND_BONES` (the observers) and (L,) of the sensors on no arm part
+        (:data:`meshret.skeleton.ARM_PARTS`; the targets).
+    """
+    names = [getattr(b, "name", b) for b in bones]
+    hand_bones = torch.tensor([i for i, n in enumerate(names) if n in HAND_BONES], dtype=torch.long)
+    hand = torch.isin(coords[:, 0].long(), hand_bones)
+    body = ~torch.isin(parts.long(), torch.tensor(ARM_PARTS, dtype=torch.long))
+    return hand.nonzero()[:, 0], body.nonzero()[:, 0]
 
 
 class GridLayout(SensorLayout):

@@ -43,17 +43,17 @@ def posed_of(ch, s, rot, root):
 
 
 def clip_or_random(ch, T=30):
-    """A real clip of the character when the BVH reader and the clip exist, else random smooth poses."""
+    """A real clip of the character when the clip exists, else random smooth poses (a clip that
+    exists and fails to load fails the test: it is never swapped for random poses)."""
     path = SHARED_DATA / "mixamo" / "motions" / ch.name / "Angry.bvh"
-    try:
-        m = meshret.load_motion(path)
-        m = m.slice(0, min(m.num_frames, 4 * T))
-        rot = m.matrices()[::4][:T][None].double()
-        root = m.root[::4][:T][None].double()
-        return rot, root, "clip"
-    except Exception:  # reader missing or no clip: random smooth poses
+    if not path.exists():
         rot, root = smooth_poses(1, T)
         return rot, root, "random"
+    m = meshret.load_motion(path)
+    m = m.slice(0, min(m.num_frames, 4 * T))
+    rot = m.matrices()[::4][:T][None].double()
+    root = m.root[::4][:T][None].double()
+    return rot, root, "clip"
 
 
 def _brute_selection(posed, valid, parts, obs_part, tgt_part, n_near, n_far):
