@@ -1,6 +1,6 @@
 """MeshRet: geometry-aware skinned motion retargeting (Ye et al., NeurIPS 2024)."""
 
-__version__ = "0.1.0"
+from .version import __version__  # noqa: E402,F401
 
 from .character import Character  # noqa: E402
 from .errors import MeshretError  # noqa: E402

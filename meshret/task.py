@@ -17,7 +17,7 @@ from __future__ import annotations
 import lightning as L
 import torch
 
-from . import __version__
+from .version import __version__
 from .bank import CharacterBank
 from .data.splits import SPLITS
 from .kinematics import forward_kinematics

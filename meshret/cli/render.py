@@ -48,7 +48,7 @@ def run(args) -> int:
     import torch
 
     from .. import io
-    from ..render.comparison import parse_frames
+    from ..render.frames import parse_frames
     from ..render.video import VIDEO_FORMATS, check_output
     from .common import load_clip_and_characters
 

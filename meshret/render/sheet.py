@@ -29,8 +29,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .comparison import (DEFAULT_VIEW, LOST_SOURCE_COLOR, LOST_TARGET_COLOR, PENETRATION_COLOR,  # noqa: E402
-                         align_clips, contact_scores, draw_panel, figure_to_array, pick_frames, prepare_comparison,
-                         select_frames, torch_threads)
+                         draw_panel, figure_to_array, prepare_comparison, torch_threads)
+from .contacts import contact_scores  # noqa: E402
+from .frames import align_clips, pick_frames, select_frames  # noqa: E402
 from .mesh import view_matrix  # noqa: E402
 from ..atomic import atomic_write  # noqa: E402
 from .video import check_output  # noqa: E402

@@ -16,6 +16,8 @@ from PIL import Image
 from meshret.errors import FileFormatError, InvalidValueError
 from meshret.motion import Motion
 from meshret.render import comparison as C
+from meshret.render import contacts
+from meshret.render import frames as fr
 from meshret.render import video
 from meshret.render.sheet import render_contact_sheet, sheet_size
 from meshret.render.video import clip_frames, render_comparison
@@ -147,34 +149,34 @@ def test_lost_contacts_rule():
     far = torch.tensor([[[0.0, 0, 0], [3.2, 0, 0], [5.0, 0, 0]]])  # the pair grew from 1 to 1.6 radii (R=2)
     near = torch.tensor([[[0.0, 0, 0], [2.8, 0, 0], [5.0, 0, 0]]])  # 1 -> 1.4 radii: kept
     valid = torch.ones(3, dtype=torch.bool)
-    c, lost, partner = C.lost_contacts(src, far, [0], [1, 2], valid, 1.0, 2.0)
+    c, lost, partner = contacts.lost_contacts(src, far, [0], [1, 2], valid, 1.0, 2.0)
     assert c[0, 0] and lost[0, 0] and partner[0, 0] == 1
-    _, lost, partner = C.lost_contacts(src, near, [0], [1, 2], valid, 1.0, 2.0)
+    _, lost, partner = contacts.lost_contacts(src, near, [0], [1, 2], valid, 1.0, 2.0)
     assert not lost[0, 0] and partner[0, 0] == -1
-    _, lost, _ = C.lost_contacts(src, far, [0], [1, 2], torch.tensor([True, False, True]), 1.0, 2.0)
+    _, lost, _ = contacts.lost_contacts(src, far, [0], [1, 2], torch.tensor([True, False, True]), 1.0, 2.0)
     assert not lost.any()  # an invalid sensor makes no pair
 
 
 def test_frame_selection_and_parsing():
-    assert C.select_frames(10).tolist() == list(range(10))
-    assert C.select_frames(100, None, 5).tolist() == [0, 25, 50, 74, 99]
-    assert C.select_frames(10, slice(2, 8, 2)).tolist() == [2, 4, 6]
-    assert C.select_frames(10, [-1, 3]).tolist() == [9, 3]
-    assert C.select_frames(10, 3).tolist() == [0, 4, 9]
+    assert fr.select_frames(10).tolist() == list(range(10))
+    assert fr.select_frames(100, None, 5).tolist() == [0, 25, 50, 74, 99]
+    assert fr.select_frames(10, slice(2, 8, 2)).tolist() == [2, 4, 6]
+    assert fr.select_frames(10, [-1, 3]).tolist() == [9, 3]
+    assert fr.select_frames(10, 3).tolist() == [0, 4, 9]
     with pytest.raises(InvalidValueError):
-        C.select_frames(10, [10])
-    assert C.parse_frames("0:3") == slice(0, 3) and C.parse_frames("1,5") == [1, 5] and C.parse_frames("4") == 4
+        fr.select_frames(10, [10])
+    assert fr.parse_frames("0:3") == slice(0, 3) and fr.parse_frames("1,5") == [1, 5] and fr.parse_frames("4") == 4
     with pytest.raises(InvalidValueError):
-        C.parse_frames("a:b")
+        fr.parse_frames("a:b")
     q = torch.zeros(1, 4, 22, 6)
     q[..., 0] = q[..., 4] = 1.0  # identity in 6D
-    R, root, fps = C.as_clip((q, torch.zeros(1, 4, 3)))  # a leading batch of one is dropped
+    R, root, fps = fr.as_clip((q, torch.zeros(1, 4, 3)))  # a leading batch of one is dropped
     assert R.shape == (4, 22, 3, 3) and root.shape == (4, 3) and fps == 30.0
     assert torch.allclose(R, torch.eye(3).expand(4, 22, 3, 3))
     scores = np.zeros(100)
     scores[[10, 12, 60]] = [5, 4, 3]
-    assert C.pick_frames(scores, 2).tolist() == [10, 60]  # 12 is too close to 10
-    assert len(C.pick_frames(np.zeros(4), 6)) == 4
+    assert fr.pick_frames(scores, 2).tolist() == [10, 60]  # 12 is too close to 10
+    assert len(fr.pick_frames(np.zeros(4), 6)) == 4
 
 
 def test_missing_folder_and_bad_extension_write_nothing(body, tmp_path):
