@@ -10,7 +10,7 @@ META = {"description", "name"}
 ABLATIONS = {
     "ablation_cls": {"field.proximal_ratio"},
     "ablation_far": {"field.proximal_ratio"},
-    "ablation_dm": {"field.type", "losses.dmi.type"},
+    "ablation_dm": {"field.type", "losses.dmi", "losses.dm"},
     "ablation_phi": {"layout.type"},
     "ablation_l": {"layout.type"},
     "proximal_100": {"field.proximal_ratio"},
@@ -40,7 +40,10 @@ def test_ablation_values():
     assert load_recipe("ablation_cls").field.proximal_ratio == 1.0
     assert load_recipe("ablation_far").field.proximal_ratio == 0.0
     dm = load_recipe("ablation_dm")
-    assert dm.field.type == "distance_matrix" and dm.losses.dmi.type == "dm"
+    assert dm.field.type == "distance_matrix" and dm.losses.dm.type == "dm" and dm.losses.dmi is None
+    from meshret.losses import LossSet
+
+    assert set(LossSet(to_plain(dm.losses)).losses) == {"rec", "dm", "adv", "ef"}
     assert "clean" not in dm.field or dm.field.clean is False
 
 

@@ -51,6 +51,8 @@ def test_kill_mid_epoch_then_resume(tiny_data_root, tmp_path):
 @pytest.mark.slow
 def test_wandb_offline_run_folder(tiny_data_root, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))  # the run's temporary files land here
     proc = run_cli(["fit", "recipe=quickstart", *TINY_DATA, *TINY_MODEL, "trainer.max_epochs=1", "trainer.max_steps=-1",
                     "trainer.limit_val_batches=1", "trainer.enable_progress_bar=false", "threads=1", "logger.type=wandb",
                     "trainer.log_every_n_steps=1",
@@ -68,5 +70,7 @@ def test_wandb_offline_run_folder(tiny_data_root, tmp_path, monkeypatch):
             rec.ParseFromString(payload)
             if rec.WhichOneof("record_type") == "history":
                 keys |= {item.key or "/".join(item.nested_key) for item in rec.history.item}
-    for key in ("train/loss", "train/dmi", "val/contact_error"):
+    # val/clip: the ValidationClip callback's rendered clip, through the logger's log_video
+    for key in ("train/loss", "train/dmi", "val/contact_error", "val/clip"):
         assert key in keys, sorted(keys)
+    assert not list((tmp_path / "tmp").glob("meshret-clip-*"))  # its temporary folder is removed

@@ -61,6 +61,8 @@ class LossSet(nn.Module):
             raise ConfigError(f"losses: expected a mapping {{name: {{type, weight}}}}, got {recipe!r}")
         losses = {}
         for name, node in recipe.items():
+            if node is None:  # ``name: null`` drops a loss the base recipe has
+                continue
             if isinstance(node, (int, float)) and not isinstance(node, bool):
                 node = {"weight": float(node)}
             elif isinstance(node, str):

@@ -1,3 +1,2 @@
-_base_: meshret
-description: "The cls ablation: nearest target sensors only (proximal ratio 100 %)."
-field: {type: dmi, proximal_ratio: 1.0}
+_base_: proximal_100
+description: "The cls ablation: nearest target sensors only (proximal ratio 100 %; the proximal_100 recipe)."

@@ -1,3 +1,2 @@
-_base_: meshret
-description: "The far ablation: farthest target sensors only (proximal ratio 0 %)."
-field: {type: dmi, proximal_ratio: 0.0}
+_base_: proximal_0
+description: "The far ablation: farthest target sensors only (proximal ratio 0 %; the proximal_0 recipe)."

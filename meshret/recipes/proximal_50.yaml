@@ -1,3 +1,2 @@
 _base_: meshret
-description: "Proximal ratio 50 % - 50% of the L target sensors per part are the nearest, the rest the farthest."
-field: {type: dmi, proximal_ratio: 0.5}
+description: "Proximal ratio 50 % - the meshret recipe (the paper's default ratio), named for the proximal-ratio sweep."

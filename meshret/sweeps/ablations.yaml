@@ -8,7 +8,7 @@
 # (there, add logger.type=wandb to the command to log through the agent's run).
 # (`command:` is a block list: in a YAML flow list [...], ${...} would read as a mapping.)
 name: ablations
-description: "MeshRet and its ablations: no cls token, far sensors only, distance matrix, phi-half, l-half."
+description: "MeshRet and its ablations: nearest sensors only (cls), farthest only (far), distance matrix (dm), phi-half, l-half."
 program: meshret
 method: grid
 metric:

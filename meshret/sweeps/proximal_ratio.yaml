@@ -9,7 +9,7 @@
 # (there, add logger.type=wandb to the command to log through the agent's run).
 # (`command:` is a block list: in a YAML flow list [...], ${...} would read as a mapping.)
 name: proximal_ratio
-description: "DMI proximal ratio 100 / 75 / 50 / 25 / 0 %."
+description: "DMI proximal ratio 100 / 75 / 50 / 25 / 0 % (proximal_50 is meshret; ablation_cls and ablation_far are 100 and 0)."
 program: meshret
 method: grid
 metric:
