@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import lightning as L
 import torch
+from torchmetrics import MeanMetric
 
 from .version import __version__
 from .bank import CharacterBank
@@ -78,12 +79,8 @@ class MeshRetTask(L.LightningModule):
         needing posed meshes (``penetration``) are left to ``meshret evaluate`` (the bank holds no
         meshes). Contact sensors: the hands and the non-arm parts, by bone name in the layout."""
         self._hand_sensors, self._body_sensors = self.layout.contact_groups()
-        probe = MetricInputs(joints=torch.zeros(1), height=torch.zeros(1), joints_gt=torch.zeros(1),
-                             src_sensors=torch.zeros(1), tgt_sensors=torch.zeros(1), observers=self._hand_sensors,
-                             targets=self._body_sensors, valid_src=torch.zeros(1), valid_tgt=torch.zeros(1),
-                             radius_src=torch.zeros(1), radius_tgt=torch.zeros(1))
         built = build_metrics(self.recipe.get("metrics"))
-        self.val_metric_names = [k for k, m in built.items() if m.accepts(probe)]
+        self.val_metric_names = [k for k, m in built.items() if m.accepts(self.VALIDATION_INPUTS)]
 
     # -- setup ----------------------------------------------------------------------------------------
     def setup(self, stage=None) -> None:
@@ -158,10 +155,11 @@ class MeshRetTask(L.LightningModule):
     # -- validation -----------------------------------------------------------------------------------
     #: validation rows: the network's output ("") and Copy ("_copy", the source rotations on the target)
     VAL_ROWS = ("", "_copy")
+    #: what :meth:`metric_inputs` provides (ground truth where the batch has it; no posed meshes)
+    VALIDATION_INPUTS = frozenset({"joints", "height", "fps", "joints_gt", "has_gt", "src_sensors", "tgt_sensors",
+                                   "observers", "targets", "valid_src", "valid_tgt", "radius_src", "radius_tgt"})
 
     def on_validation_epoch_start(self) -> None:
-        from torchmetrics import MeanMetric
-
         names = self.val_split_names()
         self._val_losses: dict[tuple[str, str], MeanMetric] = {}
         self._val_metrics = {(s, row): build_metrics(self.recipe.get("metrics")) for s in names for row in self.VAL_ROWS}
@@ -170,12 +168,11 @@ class MeshRetTask(L.LightningModule):
                 del group[k]
             for m in group.values():
                 m.to(self.device)
-        self._mean_metric = MeanMetric
 
     def _val_loss(self, split: str, key: str, value, weight: int) -> None:
         m = self._val_losses.get((split, key))
         if m is None:
-            m = self._val_losses[(split, key)] = self._mean_metric().to(self.device)
+            m = self._val_losses[(split, key)] = MeanMetric().to(self.device)
         m.update(torch.as_tensor(value, dtype=torch.float32, device=self.device).detach(), weight)
 
     def metric_inputs(self, batch, ctx: dict, q: torch.Tensor, posed: torch.Tensor) -> MetricInputs:
@@ -212,8 +209,9 @@ class MeshRetTask(L.LightningModule):
         return {"q_pred": ctx["q_pred"], "root_pred": ctx["root_pred"]}
 
     def on_validation_epoch_end(self) -> None:
-        """``val/<split>/<key>`` per split and ``val/<key>`` pooled over the splits (torchmetrics states
-        summed over processes: every mean is weighted by what it averages over)."""
+        """``val/<split>/<key>`` per split and ``val/<key>`` pooled over the splits. ``compute`` sums the
+        torchmetrics states over processes (every mean weighted by what it averages over), so the
+        values are logged as they are, without ``sync_dist``."""
         over: dict[str, list] = {}
         for (split, key), m in sorted(self._val_losses.items()):
             self.log(f"val/{split}/{key}", m.compute())

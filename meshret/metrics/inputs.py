@@ -99,9 +99,9 @@ class ClipMetric(Metric):
         with self.sync_context(should_sync=True, should_unsync=True):
             return int(self.inputs_seen)
 
-    def accepts(self, inputs: MetricInputs) -> bool:
-        """Whether ``inputs`` carry what this metric needs."""
-        have = inputs.provides()
+    def accepts(self, inputs: MetricInputs | set[str]) -> bool:
+        """Whether ``inputs`` (or a set of :class:`MetricInputs` field names) carry what this metric needs."""
+        have = inputs if isinstance(inputs, (set, frozenset)) else inputs.provides()
         return set(self.needs) <= have and (not self.any_of or bool(set(self.any_of) & have))
 
     def update_inputs(self, inputs: MetricInputs) -> None:  # pragma: no cover - interface

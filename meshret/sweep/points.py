@@ -187,7 +187,7 @@ def fit_args(cmd: list[str]) -> list[str] | None:
 
 def validate_points(points: list[Point]) -> None:
     """For ``meshret fit`` commands: load every point's recipe with its overrides (fails fast on a typo)."""
-    from .config import load_recipe, split_args
+    from ..config import load_recipe, split_args
 
     for p in points:
         args = fit_args(p.command)

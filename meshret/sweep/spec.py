@@ -55,7 +55,7 @@ class Result:
 # -- reading ---------------------------------------------------------------------------------------------
 def sweep_path(name: str | os.PathLike):
     """A sweep file from a path, or the name of a shipped sweep (``meshret/sweeps/proximal_ratio.yaml``)."""
-    from .config import shipped_file, shipped_names
+    from ..config import shipped_file, shipped_names
 
     p = Path(name)
     if p.exists():
