@@ -185,7 +185,7 @@ class MeshRetTask(L.LightningModule):
             _, joints_gt = forward_kinematics(rotation_6d_to_matrix(batch["q_gt"]), batch["root_gt"], offs,
                                               CANONICAL_PARENTS)
         return MetricInputs(joints=joints, height=tgt["height"], fps=30.0, joints_gt=joints_gt, has_gt=batch["has_gt"],
-                            src_sensors=ctx["posed_src"][..., 0], tgt_sensors=posed[..., 0],
+                            src_sensors=ctx["posed_src"][:, :, :, 0], tgt_sensors=posed[:, :, :, 0],  # (B, T, S, 3)
                             observers=self._hand_sensors, targets=self._body_sensors, valid_src=src["sensor_valid"],
                             valid_tgt=tgt["sensor_valid"], radius_src=src["arm_radius"], radius_tgt=tgt["arm_radius"])
 

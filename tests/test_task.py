@@ -39,7 +39,7 @@ class Recorder:
         self.logged: dict[str, float] = {}
 
     def __call__(self, name, value, **kwargs):
-        self.logged[name] = float(value)
+        self.logged[name] = float(torch.as_tensor(value).detach())
 
 
 @pytest.fixture(scope="module")

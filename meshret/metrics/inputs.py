@@ -89,9 +89,17 @@ class ClipMetric(Metric):
         super().__init__(**kwargs)
         self.add_state("inputs_seen", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
 
-    def feed(self, inputs: MetricInputs) -> None:
-        """:meth:`update_inputs`, counted in ``inputs_seen`` (a metric never fed has no value)."""
+    def update(self, inputs: MetricInputs) -> None:
+        """The default update: one :class:`MetricInputs` (the built-in metrics keep their own signatures)."""
         self.update_inputs(inputs)
+
+    def feed(self, inputs: MetricInputs) -> None:
+        """:meth:`update_inputs` (through the counted ``update`` where that is the default one), counted
+        in ``inputs_seen`` (a metric never fed has no value)."""
+        if type(self).update is ClipMetric.update:
+            self.update(inputs)
+        else:
+            self.update_inputs(inputs)
         self.inputs_seen += 1
 
     def seen(self) -> int:
