@@ -4,9 +4,10 @@ The public names are imported on first use (PEP 562 ``__getattr__``), so ``impor
 ``meshret --help`` — do not pay for torch until a tensor is needed.
 """
 
-__version__ = "0.1.0"
+from .version import __version__  # noqa: E402,F401
 
 from .errors import MeshretError  # noqa: E402  (light: no torch)
+from . import plugins  # noqa: E402,F401  (light; the registries' first use loads the built-in components and plugins)
 
 #: public name -> (module, attribute), imported on first access
 _LAZY = {

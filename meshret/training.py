@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from .atomic import atomic_torch_save, atomic_write_text
+from .data.build import make_datamodule  # noqa: F401  (also the name benchmarks use)
 from .errors import ConfigError
 
 
@@ -34,17 +35,6 @@ def import_plugins(modules) -> None:
     from .plugins import import_module_plugins
 
     import_module_plugins(modules)
-
-
-def make_datamodule(recipe: dict):
-    from .data.datamodule import RetargetDataModule
-
-    d = dict(recipe["data"])
-    try:
-        return RetargetDataModule(dataset=d.pop("dataset"), split=d.pop("split", None), layout=recipe.get("layout", "paper"),
-                                  seed=int(recipe.get("seed", 0)), **d)
-    except TypeError as exc:
-        raise ConfigError(f"data: {exc}") from exc
 
 
 def make_logger(recipe: dict, run_dir: Path, run_name: str):
@@ -73,7 +63,8 @@ def trained_batches(trainer) -> int:
     return int(trainer.fit_loop.epoch_loop.batch_progress.total.processed)
 
 
-def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: bool):
+def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: bool, monitor: str | None = None,
+                             mode: str = "min"):
     """A ModelCheckpoint that saves every ``every_n_batches`` training batches (and at each epoch end), with
     files named ``epoch=E-batch=N.ckpt`` by the training batches done, plus ``last.ckpt``."""
     from lightning.pytorch.callbacks import ModelCheckpoint
@@ -98,7 +89,7 @@ def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: boo
             self._save_last_checkpoint(trainer, candidates)
 
     return BatchCheckpoint(dirpath=str(dirpath), save_last=save_last, save_top_k=-1 if every_n_batches else 1,
-                           filename="{epoch}-{batch}")
+                           filename="{epoch}-{batch}", monitor=monitor, mode=mode)
 
 
 class ResumableLoader:
@@ -231,6 +222,7 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     import lightning as L
     from omegaconf import OmegaConf
 
+    from .callbacks import ValidationClip
     from .task import MeshRetTask
 
     import_plugins(recipe.get("plugins"))
@@ -264,7 +256,9 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     t.setdefault("use_distributed_sampler", False)
     ck = dict(recipe.get("checkpoint", {}))
     every = int(ck.get("every_n_batches", ck.get("every_n_train_steps", 0)) or 0)
-    checkpoints = make_checkpoint_callback(run_dir / "checkpoints", every, bool(ck.get("save_last", True)))
+    # every ``every`` batches, and the best by the validation contact error (kept beside last.ckpt)
+    checkpoints = make_checkpoint_callback(run_dir / "checkpoints", every, bool(ck.get("save_last", True)),
+                                           monitor=ck.get("monitor", "val/contact_error"), mode=ck.get("mode", "min"))
     logger = make_logger(recipe, run_dir, run_dir.name)
     if resumed is not None and logger and type(logger).__name__ == "CSVLogger":
         progress = resumed.get("loops", {}).get("fit_loop", {}).get("epoch_loop.batch_progress", {})
@@ -272,7 +266,7 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
         _keep_csv_rows(logger, _csv_rows_before(run_dir / "logs" / "metrics.csv", done))
     del resumed
     try:
-        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=[make_resume_callback(), checkpoints],
+        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=[make_resume_callback(), checkpoints, ValidationClip()],
                             plugins=[AtomicCheckpointIO()], num_sanity_val_steps=0, **t)
     except TypeError as exc:
         raise ConfigError(f"trainer: {exc}") from exc

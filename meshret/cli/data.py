@@ -83,7 +83,7 @@ def run(args) -> int:
         index = load_index(folder)
         cfg = index["config"]
         print(f"dataset: {folder} ({cfg['n_characters']} bodies x {cfg['variations']} variations)", flush=True)
-        from ..data.show import contact_sheet
+        from ..render.dataset import contact_sheet
 
         out = contact_sheet(folder, out, action=args.action)
         print(f"wrote {out} in {time.time() - t0:.1f} s")

@@ -22,7 +22,7 @@ def posed_vertices(character, rotations, root):
 
 
 def contact_sheet(folder, out, action: str = "clap", frames: int = 4, bodies: int = 3) -> Path:
-    from ..render import render_panels
+    from .mesh import render_panels
 
     index = load_index(folder)
     names = [c["name"] for c in index["characters"]]
