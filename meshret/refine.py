@@ -1,169 +1,374 @@
-"""Test-time refinement of a retargeted clip for one exact (source, target) pair (``--refine N``).
+"""Test-time refinement of a retargeted clip for one exact (source, target) pair (``--refine [N]``).
 
-Beyond the paper: starting from the network's output (or from Copy), N Adam steps on the target's
-local rotations minimise
+Starting from the network's output (a checkpoint) or from Copy (``--ckpt none``), Adam moves a smooth
+correction of the target's local rotations — a cubic B-spline over time, knots every
+``knot_spacing`` frames (:func:`spline_basis`), so it adds no frame-to-frame jitter — over the
+**whole clip at every step** until the loss stops falling (relative decrease under ``tol`` over
+``patience`` steps; at most ``max_steps``). The hips and legs keep the starting motion (the root
+trajectory is the explicit hip-height rule); the spine, neck, head and arms move. The terms
+(:data:`DEFAULT_WEIGHTS`) hold what a viewer sees of the source:
 
-- ``dmi``: the DMI consistency with the source's field (the paper's cosine loss, on this pair), the
-  source field *cleaned* (:mod:`meshret.fields.clean`): pairs whose hand sinks into the source's
-  body ask for touching, not sinking;
-- ``rec``: the distance to the source's rotations (a regulariser, small weight),
-- ``ef``: the end effectors' global rotations,
-- ``smooth``: the squared joint acceleration normalised by the target's height (no jitter),
-- ``inside``: the exact push-out term (:class:`_InsideArms`): arm vertices that the penetration
-  metric's winding number finds inside the target's torso, head or legs are pulled to the nearest
-  body surface; the proxies of :mod:`meshret.losses.penetration` (``penetration`` on the posed
-  sensors, ``vertex_penetration`` on a vertex sample) are available with a weight but off by
-  default: they only see points within two arm radii of the surface and miss deep penetrations;
-- ``curve``: the squared second difference of the correction over its knots (its angular
-  acceleration): large corrections change slowly and add no rotation jitter;
-- ``contact``: appendix B's contact error as a loss — hand/body sensor pairs closer than the arm
-  diameter in the source must not move apart (in units of each body's arm radius), beyond a slack.
+- ``hand_dir``: the directions hand → head (each hand) and left hand → right hand, as the source's
+  (``1 − cos``; the posture metric of :mod:`meshret.metrics.posture`);
+- ``hand_torso``: each hand's position in the chest's frame (``Spine2``), the source's scaled by the
+  ratio of arm lengths, beyond a slack of ``hand_slack`` × the target's height;
+- ``torso``: the hips' and spine joints' global rotations within ``torso_free_deg`` of Copy's
+  (an upright source stays upright; squared hinge on ``1 − cos`` of the angle);
+- ``contact``: appendix B's contact error as a loss on the metric's sensors (``contact_layout``):
+  hand/body sensor pairs in contact in the source keep their *clean* distance (a source hand sunk in
+  its own body counts as touching the surface, see :func:`contact_term`);
+- ``inside``: arm vertices (a sample, every ``frame_stride``-th frame) inside the target's body are
+  pushed out to ``margin`` cm beyond the surface. The query is the fast signed-distance grid of
+  :mod:`meshret.body_sdf` (built once per character, cached), with the body's transforms detached:
+  the push moves the arm to the surface, never the body away from it;
+- ``smooth`` (joint accelerations over the height) and ``curve`` (the correction's own second
+  difference over its knots): positional and rotational smoothness;
+- ``rec`` (distance to the starting rotations, the spine stiffer, :data:`STIFF_JOINTS`) and ``ef``
+  (end effectors' global rotations as the source's): small regularisers;
+- ``dmi``: the paper's DMI consistency with the source's cleaned field — off by default (weight 0):
+  on a whole clip it costs more than all other terms together, and the explicit hand, contact and
+  push-out terms carry what it did (issue 15).
 
-The correction is a cubic B-spline over time (knots every 5 frames), so it adds no jitter; each step
-works on one window of 96 frames, the windows tiling the clip evenly; the learning rate follows a
-cosine schedule down to a tenth. The root trajectory is kept (the explicit hip-height rule).
-
-The ``inside`` weight (per frame) and the ``contact`` weight (per clip) carry multipliers that follow
-goals set by Copy on the same pair (see :func:`refine_motion`, ``adaptive``); the contacts are
-counted on the metric's sensors (``contact_layout``), whatever layout the model uses.
-
-Measured (``benchmarks/bench_noisy_sources.py``): see the README's noisy-sources section.
+Issue 15 replaced the windowed, 400-step refinement with exact winding numbers per step (104–263 s a
+clip, the torso folded 90° forward on some pairs): see the README's refinement section for the figures.
+At the end (``progress``) it prints penetration, kept contacts, hand-direction cosine, torso deviation
+and jitter, before → after.
 """
 
 from __future__ import annotations
 
+import sys
+import time
+from dataclasses import dataclass, field, fields
+
 import torch
 
-from .kinematics import expand_points, expand_vectors, forward_kinematics, lbs_points, lbs_vectors, skinning_transforms
-from .losses import DMIConsistencyLoss, global_rotations, penetration_penalty
+from .kinematics import expand_points, forward_kinematics, lbs_points, skinning_transforms
+from .losses import DMIConsistencyLoss, global_rotations
 from .losses.penetration import ARM_PARTS
 from .metrics.contact import kept_contacts_per_frame
+from .metrics.posture import TORSO_JOINTS, hand_direction_cosine_per_frame, hand_vectors, torso_deviation
 from .rotations import matrix_to_6d, rotation_6d_to_matrix
 from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS, END_EFFECTORS, JOINT_INDEX
 
-#: Joints the refinement leaves as the initial motion has them. Every term but ``rec`` and ``ef`` is
-#: blind to the body's facing, so a free root rotation random-walks under Adam (Angry → Peasant_Man
-#: from Copy: the hips turned 73° on average, rotation jitter 1.17× the source's; fixed: 1.00×).
+#: Joints that keep the starting motion: the hips (free, the facing random-walks under Adam: Angry →
+#: Peasant_Man, 73° on average) and the legs (nothing the refinement fixes is in them; moved, the
+#: feet would slide).
 ROOT = ("Hips",)
-#: ``rec`` factors of joints that should move little: free, the spine leans the torso away from the
-#: arms instead of moving the arms (Angry → Peasant_Man: 45° on average), which changes what the
-#: motion means; fixed, the arms cannot use a small lean (Angry → AJ keeps 0.26 of the source's
-#: contacts against Copy's 0.30). At 10: 0.33, penetration 0.23× Copy.
+LEGS = ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase")
+#: ``rec`` factors of joints that should move little (the torso's lean changes what the motion means).
 STIFF_JOINTS = {"Spine": 10.0, "Spine1": 10.0, "Spine2": 10.0}
-DEFAULT_WEIGHTS = {"dmi": 5.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "penetration": 0.0,
-                   "vertex_penetration": 0.0, "inside": 500.0, "contact": 7.0,
-                   "curve": 3000.0}
+DEFAULT_WEIGHTS = {"dmi": 0.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "inside": 500.0, "contact": 15.0,
+                   "curve": 3000.0, "hand_dir": 4.0, "hand_torso": 50.0, "torso": 3.0}
+_CHEST = JOINT_INDEX["Spine2"]
+_HANDS = (JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"])
 
 
-class _DenseBody:
-    """A sample of the target's arm vertices and body vertices (with normals), folded for LBS."""
+@dataclass
+class RefineOptions:
+    """Settings of :func:`refine_motion` (defaults: ``meshret retarget --refine``)."""
 
-    def __init__(self, character, n_arm: int = 400, n_body: int = 2500):
-        import trimesh
+    max_steps: int = 80  #: upper bound; the loop stops on convergence
+    min_steps: int = 15
+    tol: float = 1e-2  #: stop when the loss fell by less than this share over ``patience`` steps
+    patience: int = 5
+    lr: float = 0.05
+    knot_spacing: int = 5  #: frames between spline knots
+    weights: dict = field(default_factory=dict)  #: overrides of :data:`DEFAULT_WEIGHTS`
+    smooth_init: bool = True  #: start the curve as a low-passed spline fit of the starting motion
+    frame_stride: int = 5  #: each step sees every k-th frame, the offset rotating (knots are 5 frames apart)
+    n_arm: int = 200  #: arm vertices sampled for the push-out
+    margin: float = 0.5  #: cm beyond the surface the push-out aims at
+    contact_slack: float = 0.25  #: arm radii a contact pair may drift for free
+    contact_layout: str = "paper"  #: sensors of the contact term and count (the metric's)
+    torso_free_deg: float = 4.0  #: hips/spine deviation from Copy allowed for free
+    hand_slack: float = 0.02  #: share of the height a hand may leave its chest-frame goal for free
+    fixed_joints: tuple = ROOT + LEGS
+    stiff_joints: dict = field(default_factory=lambda: dict(STIFF_JOINTS))
+    sdf_voxel: float = 1.0  #: cm, the body grid (:mod:`meshret.body_sdf`)
+    seed: int = 0
 
-        parts = character.parts
-        arm = (parts == ARM_PARTS[0]) | (parts == ARM_PARTS[1])
-        w = character.weights
-        attached = w[:, [JOINT_INDEX[n] for n in ("LeftShoulder", "RightShoulder", "Spine2")]].sum(1) > 0.3
-        a_idx = (arm & ~attached).nonzero()[:, 0]
-        a_idx = a_idx[:: max(1, len(a_idx) // n_arm)]
-        b_idx = (~arm).nonzero()[:, 0]
-        b_idx = b_idx[:: max(1, len(b_idx) // n_body)]
-        normals = torch.tensor(trimesh.Trimesh(character.vertices.numpy(), character.faces.numpy(),
-                                               process=False).vertex_normals.copy(), dtype=torch.float32)
-        self.arm = expand_points(character.vertices[a_idx], w[a_idx])
-        self.body = expand_points(character.vertices[b_idx], w[b_idx])
-        self.body_n = expand_vectors(normals[b_idx], w[b_idx])
-        self.rest = character.rest_joints
-        self.offsets = character.skeleton.offsets
 
-    def pose(self, R: torch.Tensor, root: torch.Tensor):
-        """R (T, 22, 3, 3), root (T, 3) -> arm points (T, A, 3), body points and normals (T, N, 3)."""
+def _arm_sample(target, n_arm: int) -> torch.Tensor:
+    """(A,) indices of up to ``n_arm`` arm vertices, those bound to the shoulders/chest left out (they sit
+    on the shoulder cut, where no rotation of the arm moves them out)."""
+    parts, w = target.parts, target.weights
+    arm = (parts == ARM_PARTS[0]) | (parts == ARM_PARTS[1])
+    attached = w[:, [JOINT_INDEX[n] for n in ("LeftShoulder", "RightShoulder", "Spine2")]].sum(1) > 0.3
+    idx = (arm & ~attached).nonzero()[:, 0]
+    return idx[:: max(1, len(idx) // n_arm)]
+
+
+class _Progress:
+    """One tqdm bar over every stage on a terminal; off a terminal, one line per stage."""
+
+    def __init__(self, enabled: bool, total: int):
+        from tqdm.auto import tqdm
+
+        self.enabled = enabled
+        self.tty = enabled and sys.stderr.isatty()
+        self.bar = tqdm(total=total, desc="meshret refine: sensors", disable=not self.tty, leave=False)
+        self.t0 = self.t = time.perf_counter()
+
+    def stage(self, name: str, detail: str = "", n: int = 1, next_name: str | None = None) -> None:
+        now = time.perf_counter()
+        self.bar.update(n)
+        if next_name:
+            self.bar.set_description(f"meshret refine: {next_name}")
+        if self.enabled and not self.tty:
+            print(f"meshret refine: {name}{' ' + detail if detail else ''} ({now - self.t:.1f} s)", flush=True)
+        self.t = now
+
+    def step(self, postfix: dict) -> None:
+        self.bar.update(1)
+        self.bar.set_postfix(postfix, refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class _Pair:
+    """Everything refinement needs of one (source, target) pair, computed once (no gradient)."""
+
+    def __init__(self, source_motion, root, source, target, opts: RefineOptions):
+        from .body_sdf import body_sdf
+        from .data.bank import CharacterBank
+        from .sensors.bones import BONE_INDEX
+
+        self.target, self.root, self.opts = target, root, opts
+        q_src = source_motion.rotations
+        self.q_src = q_src
+        R_src = rotation_6d_to_matrix(q_src)
+        cbank = CharacterBank.from_characters([source, target], opts.contact_layout)
+        self.c_src, self.c_tgt = cbank.select(torch.tensor([0])), cbank.select(torch.tensor([1]))
+        self.c_body = ~((cbank.parts == ARM_PARTS[0]) | (cbank.parts == ARM_PARTS[1]))
+        self.hands = torch.isin(cbank.coords[:, 0].long(),
+                                torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
+        self.both_valid = self.c_src["sensor_valid"][0] & self.c_tgt["sensor_valid"][0]
+        self.hand_idx, self.body_idx = self.hands.nonzero()[:, 0], self.c_body.nonzero()[:, 0]
+        self.r_src, self.r_tgt = float(self.c_src["arm_radius"][0]), float(self.c_tgt["arm_radius"][0])
+        with torch.no_grad():
+            self.src_sensors = pose_sensors(self.c_src["sensors"], self.c_src["sensor_weights"], R_src[None],
+                                            source_motion.root[None], self.c_src["offsets"], CANONICAL_PARENTS)[0]
+            g_src, self.j_src = forward_kinematics(R_src, source_motion.root, source.skeleton.offsets,
+                                                   CANONICAL_PARENTS)
+        self.sdf = body_sdf(target, opts.sdf_voxel)
+        self.arm_index = _arm_sample(target, opts.n_arm)
+        self.arm = expand_points(target.vertices[self.arm_index], target.weights[self.arm_index])
+        self.offsets, self.rest = target.skeleton.offsets, target.rest_joints
+        self.h = float(target.height)
+        # goals: the source's hand vectors, its hands in its chest frame (scaled), Copy's torso
+        self.hv_src = hand_vectors(self.j_src)
+        arm_len = lambda ch: float(sum(ch.skeleton.offsets[JOINT_INDEX[n]].norm()  # noqa: E731
+                                       for n in ("LeftArm", "LeftForeArm", "LeftHand")))
+        scale = arm_len(target) / max(arm_len(source), 1e-6)
+        chest = g_src[:, _CHEST]
+        rel = self.j_src[:, list(_HANDS)] - self.j_src[:, None, _CHEST]
+        self.hand_local = torch.einsum("tba,thb->tha", chest, rel) * scale  # (T, 2, 3) in the chest frame
+        with torch.no_grad():
+            g_copy, _ = forward_kinematics(R_src, root, self.offsets, CANONICAL_PARENTS)
+        self.torso_idx = [JOINT_INDEX[n] for n in TORSO_JOINTS]
+        self.g_copy = g_copy
+        self.ee = [JOINT_INDEX[n] for n in END_EFFECTORS]
+        with torch.no_grad():
+            self.glob_src_ee = global_rotations(q_src, self.ee)
+
+    def contact_sensors(self, R: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+        """(T, 22, 3, 3) rotations, (T, 3) root -> (T, S, 3) the target's contact sensors, posed."""
+        return pose_sensors(self.c_tgt["sensors"], self.c_tgt["sensor_weights"], R[None], root[None],
+                            self.c_tgt["offsets"], CANONICAL_PARENTS)[0, :, :, 0]
+
+    def terms(self, q: torch.Tensor, q_start: torch.Tensor, rec_weight: torch.Tensor, w: dict,
+              frames: torch.Tensor | None = None) -> dict:
+        """(F, 22, 6) rotations of the clip's ``frames`` (all when None) -> the loss terms (differentiable)."""
+        o = self.opts
+        fr = slice(None) if frames is None else frames
+        root, src_sensors, j_src = self.root[fr], self.src_sensors[fr], self.j_src[fr]
+        R = rotation_6d_to_matrix(q)
         g_rot, g_pos = forward_kinematics(R, root, self.offsets, CANONICAL_PARENTS)
-        A_R, A_t = skinning_transforms(g_rot, g_pos, self.rest)
-        n = torch.nn.functional.normalize(lbs_vectors(self.body_n, A_R), dim=-1)
-        return lbs_points(self.arm, A_R, A_t), lbs_points(self.body, A_R, A_t), n, g_pos, (A_R, A_t)
+        t = {"rec": (((q - q_start[fr]) ** 2) * rec_weight).mean(),
+             "ef": (global_rotations(q, self.ee) - self.glob_src_ee[fr]).pow(2).sum((-1, -2)).mean()}
+        if q.shape[0] >= 3:
+            acc = g_pos[2:] - 2 * g_pos[1:-1] + g_pos[:-2]
+            gap = 1 if frames is None or len(frames) < 2 else int(frames[1] - frames[0])
+            t["smooth"] = (acc ** 2).sum(-1).mean() / self.h ** 2 * 900.0 / gap ** 4  # per frame²
+        cos = torch.nn.functional.cosine_similarity(hand_vectors(g_pos), self.hv_src[fr], dim=-1, eps=1e-6)
+        t["hand_dir"] = (1.0 - cos).mean()
+        goal = g_pos[:, None, _CHEST] + torch.einsum("tab,thb->tha", g_rot[:, _CHEST], self.hand_local[fr])
+        off = (g_pos[:, list(_HANDS)] - goal).norm(dim=-1) / self.h
+        t["hand_torso"] = torch.relu(off - o.hand_slack).pow(2).mean()
+        tr = (g_rot[:, self.torso_idx] * self.g_copy[fr][:, self.torso_idx]).sum((-1, -2))
+        cos_t = (tr - 1.0) / 2.0
+        free = 1.0 - torch.cos(torch.deg2rad(torch.tensor(o.torso_free_deg)))
+        t["torso"] = (torch.relu((1.0 - cos_t) - free) / free).pow(2).mean()
+        if w.get("contact", 0.0) > 0:
+            c_posed = self.contact_sensors(R, root)
+            t["contact"] = contact_term(src_sensors[:, :, 0], c_posed, self.hands, self.c_body, self.both_valid,
+                                        self.r_src, self.r_tgt, o.contact_slack, src_sensors[:, :, 1])
+        if w.get("inside", 0.0) > 0:
+            A_R, A_t = skinning_transforms(g_rot, g_pos, self.rest)
+            x = lbs_points(self.arm, A_R, A_t)
+            s = self.sdf.query(x, A_R.detach(), A_t.detach())  # the body is the fixed reference
+            d = torch.relu(o.margin - s) / self.r_tgt
+            eps = 0.05  # pseudo-Huber: a shallow vertex pushed as firmly as a deep one (the metric counts)
+            t["inside"] = (((d ** 2 + eps ** 2).sqrt() - eps) * (d > 0)).mean()
+        return t
+
+    def figures(self, q: torch.Tensor) -> dict:
+        """The summary's figures of (T, 22, 6) rotations (no gradient)."""
+        from .metrics.jitter import jitter, rotation_jitter
+
+        with torch.no_grad():
+            R = rotation_6d_to_matrix(q)
+            g_rot, g_pos = forward_kinematics(R, self.root, self.offsets, CANONICAL_PARENTS)
+            A_R, A_t = skinning_transforms(g_rot[::2], g_pos[::2], self.rest)
+            inside = self.sdf.inside(lbs_points(self.arm, A_R, A_t), A_R, A_t)
+            kept, pairs = kept_contacts_per_frame(self.src_sensors[:, :, 0], self.contact_sensors(R, self.root), self.hand_idx,
+                                                  self.body_idx, self.c_src["sensor_valid"][0],
+                                                  self.c_tgt["sensor_valid"][0], self.r_src, self.r_tgt)
+            dev = torso_deviation(g_rot, self.g_copy)
+            return {"penetration": float(inside.float().mean()),
+                    "kept": float(kept.sum() / pairs.sum()) if int(pairs.sum()) else 1.0,
+                    "hand_cosine": float(hand_direction_cosine_per_frame(self.j_src, g_pos).mean()),
+                    "torso_max": float(dev.max()), "torso_mean": float(dev.mean()),
+                    "rot_jitter": float(rotation_jitter(g_rot)), "jitter": float(jitter(g_pos[None], self.h))}
 
 
-class _InsideArms:
-    """The exact inside test of a sample of the target's arm vertices, and a push-out term for the inside ones.
+def format_summary(before: dict, after: dict) -> str:
+    """One line: the summary's figures, before -> after."""
+    b, a = before, after
+    return (f"arm vertices inside (fast query) {100 * b['penetration']:.1f}% -> {100 * a['penetration']:.1f}% | "
+            f"kept contacts {b['kept']:.2f} -> {a['kept']:.2f} | hand-direction cosine {b['hand_cosine']:.3f} -> "
+            f"{a['hand_cosine']:.3f} | torso deviation from Copy max {b['torso_max']:.1f} -> {a['torso_max']:.1f} deg "
+            f"(mean {b['torso_mean']:.1f} -> {a['torso_mean']:.1f}) | rotation jitter {b['rot_jitter']:.2f} -> "
+            f"{a['rot_jitter']:.2f} rad/s^2 | jitter {b['jitter']:.3f} -> {a['jitter']:.3f} 1/s^2")
 
-    The proxy terms (:func:`~meshret.losses.penetration_penalty`) only see arm points within two
-    arm radii of a body point, which misses the deep penetrations of noisy sources (Mousey's Angry:
-    13.9 cm, 2.7 arm radii). Here the inside test is the penetration metric's own winding number
-    (:mod:`meshret.metrics.penetration`: the capped body, ``w > 0.5``), evaluated without gradient
-    on ``n_arm`` arm vertices; every inside vertex is pulled towards its nearest posed body vertex
-    (a k-d tree per frame, the target detached) moved ``margin`` cm out along that vertex's normal:
-    the pseudo-Huber distance ``sqrt(‖x − (c + m n)‖² / R² + ε²) − ε`` summed over the inside vertices
-    over the number of sampled points. Its gradient points out of the body whatever the depth, with
-    the same strength for a vertex 1 mm inside as for one 5 cm inside (the metric counts vertices),
-    and the term is exactly zero once no sampled vertex is inside.
+
+def converged(history: list[float], opts: RefineOptions) -> bool:
+    """True once ``min_steps`` are done and the mean loss of the last ``patience`` steps is less than ``tol``
+    (relative) below the mean of the ``patience`` before; or at ``max_steps``."""
+    n, k = len(history), opts.patience
+    if n >= opts.max_steps:
+        return True
+    if n < max(opts.min_steps, 2 * k):
+        return False
+    old, new = sum(history[-2 * k:-k]) / k, sum(history[-k:]) / k  # means: the frame subsets rotate
+    return old - new < opts.tol * abs(old)
+
+
+def refine_motion(source_motion, q_init, root, source, target, bank=None, field_=None, options: RefineOptions | None = None,
+                  *, steps: int | None = None, progress: bool = False, trace: list | None = None,
+                  report: dict | None = None, **overrides):
+    """Refine (T, 22, 6) starting rotations ``q_init`` on ``target`` (30 fps); returns (q, root).
+
+    Args:
+        source_motion: the source clip at 30 fps (its rotations are Copy's).
+        q_init: (T, 22, 6) the starting motion: the network's output, or Copy.
+        root: (T, 3) the target's root trajectory (kept).
+        source, target: the two Characters; ``bank`` (the model's layout) and ``field_`` are only used
+            by the optional ``dmi`` term.
+        options: :class:`RefineOptions`; ``steps`` sets ``max_steps``; keyword ``overrides`` set fields.
+        progress: a bar over every stage (a line per stage off a terminal) and the summary line.
+        trace: if given, one dict of the terms per step is appended.
+        report: if given, filled with ``steps``, ``converged``, ``seconds`` and the ``before``/``after`` figures.
     """
+    opts = options or RefineOptions()
+    known = {f.name for f in fields(RefineOptions)}
+    bad = set(overrides) - known
+    if bad:
+        raise TypeError(f"refine_motion: unknown option(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(known))}")
+    from dataclasses import replace
 
-    def __init__(self, character, n_arm: int = 400, margin: float = 0.5):
-        import trimesh
+    opts = replace(opts, **overrides, **({"max_steps": int(steps)} if steps else {}))
+    w = {**DEFAULT_WEIGHTS, **(opts.weights or {})}
+    T = q_init.shape[0]
+    bar = _Progress(progress, opts.max_steps + 3)
+    torch.manual_seed(opts.seed)
+    pair = _Pair(source_motion, root, source, target, opts)
+    bar.stage("sensors and body grid", f"({T} frames)", next_name="goals")
+    q_src = pair.q_src
+    basis = spline_basis(T, opts.knot_spacing)
+    delta0 = torch.zeros(basis.shape[1], 22, 6)
+    if opts.smooth_init:  # the network's output carries high-frequency noise the source has not
+        residual = (q_init - q_src).reshape(T, -1)
+        delta0 = _lowpass(torch.linalg.lstsq(basis, residual).solution.reshape(-1, 22, 6), 3)
+        q_base = q_src
+    else:
+        q_base = q_init
+    with torch.no_grad():
+        q_start = q_base + torch.einsum("tn,njc->tjc", basis, delta0)
+    rec_weight = torch.ones(22, 1)
+    for name, factor in opts.stiff_joints.items():
+        rec_weight[JOINT_INDEX[name]] = float(factor)
+    delta = delta0.clone().requires_grad_(True)
+    if opts.fixed_joints:  # no gradient, so Adam never moves them (the starting motion's rotation is kept)
+        free = torch.ones(1, 22, 1)
+        free[:, [JOINT_INDEX[n] for n in opts.fixed_joints]] = 0.0
+        delta.register_hook(lambda g: g * free)
+    dmi_terms = None
+    if w.get("dmi", 0.0) > 0 and bank is not None and field_ is not None:
+        dmi_terms = _dmi_setup(source_motion, bank, field_)
+    before = pair.figures(q_start) if progress or report is not None else None
+    bar.stage("goals", "(Copy's torso, the source's hands and contacts)", next_name="steps")
+    opt = torch.optim.Adam([delta], lr=opts.lr)
+    history: list[float] = []
+    t_steps = time.perf_counter()
+    stride = max(1, min(opts.frame_stride, T // 3))
+    while True:  # every step: every ``stride``-th frame from a rotating offset (all knots see gradient)
+        frames = torch.arange(len(history) % stride, T, stride)
+        q = q_base[frames] + torch.einsum("tn,njc->tjc", basis[frames], delta)
+        terms = pair.terms(q, q_start, rec_weight, w, frames)
+        if dmi_terms is not None:
+            terms["dmi"] = dmi_terms(q_base + torch.einsum("tn,njc->tjc", basis, delta), root)
+        if w["curve"] > 0 and delta.shape[0] > 2:
+            terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
+        loss = sum(w[k] * v for k, v in terms.items() if w.get(k, 0.0) > 0)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        history.append(float(loss.detach()))
+        if trace is not None:
+            trace.append({k: float(v.detach()) for k, v in terms.items()})
+        bar.step({"loss": f"{history[-1]:.4f}"})
+        if converged(history, opts):
+            break
+    done = len(history) < opts.max_steps
+    bar.stage("steps", f"{len(history)} ({'converged' if done else 'the maximum'})", n=0, next_name="summary")
+    with torch.no_grad():
+        q_out = matrix_to_6d(rotation_6d_to_matrix(q_base + torch.einsum("tn,njc->tjc", basis, delta.detach())))
+    if before is not None:
+        after = pair.figures(q_out)
+        bar.stage("summary", n=opts.max_steps - len(history) + 1)
+        if report is not None:
+            report.update({"steps": len(history), "converged": done, "seconds": time.perf_counter() - t_steps,
+                           "before": before, "after": after})
+        if progress:
+            bar.close()
+            print(f"meshret refine: {format_summary(before, after)}", flush=True)
+    bar.close()
+    return q_out, root
 
-        from .metrics.penetration import split_body
 
-        self.split = split_body(character.faces, character.parts, character.vertices)
-        a = self.split.arm_index
-        self.arm_index = a[:: max(1, len(a) // n_arm)]
-        self.body_index = self.split.body_index
-        normals = torch.tensor(trimesh.Trimesh(character.vertices.numpy(), character.faces.numpy(),
-                                               process=False).vertex_normals.copy(), dtype=torch.float32)
-        w = character.weights
-        self.all = expand_points(character.vertices, w)
-        self.arm = self.all[self.arm_index]
-        self.body_n = expand_vectors(normals[self.body_index], w[self.body_index])
-        self.margin = float(margin)
+def _dmi_setup(source_motion, bank, field_):
+    """The optional DMI consistency term over the whole clip (the model's layout): a closure ``(q, root) -> loss``."""
+    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+    coords, parts = bank.coords, bank.parts
+    dmi = DMIConsistencyLoss()
+    with torch.no_grad():
+        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(source_motion.rotations)[None],
+                                 source_motion.root[None], src["offsets"], CANONICAL_PARENTS)
+        sel = field_.select(posed_src, src["sensor_valid"], parts)
+        field_src = field_.compute(posed_src, sel, src["sensor_valid"], tgt["sensor_valid"], coords, height=src["height"])
+        if hasattr(field_, "clean_source"):
+            field_src = field_.clean_source(field_src, posed_src, src["arm_radius"])
 
-    def inside(self, A_R: torch.Tensor, A_t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(T, N, 3, 3), (T, N, 3) skinning transforms -> the posed mesh (T, V, 3) and (T, A) bool: which
-        sampled arm vertices are inside (no gradient)."""
-        with torch.no_grad():
-            posed = lbs_points(self.all, A_R, A_t)
-            arm = posed[:, self.arm_index]
-            T, A = arm.shape[:2]
-            frame = torch.arange(T).repeat_interleave(A)
-            wn = self.split.tree(self.split.extend(posed), arm.reshape(-1, 3), frame)
-            return posed, (wn > 0.5).reshape(T, A)
-
-    def term(self, A_R: torch.Tensor, A_t: torch.Tensor, radius: float, stride: int = 1,
-             frame_weights: torch.Tensor | None = None, counts: list | None = None) -> torch.Tensor:
-        """(T, N, 3, 3), (T, N, 3) skinning transforms -> the push-out term (differentiable in them).
-
-        ``stride``: evaluate every ``stride``-th frame only (the refinement's correction is a linear
-        curve between knots, so neighbouring frames carry the same information).
-        ``frame_weights`` (T,): a factor per frame (the adaptive multipliers of :func:`refine_motion`).
-        ``counts``: if given, the inside counts of the evaluated frames (every ``stride``-th) are appended.
-        """
-        from scipy.spatial import cKDTree
-
-        A_R, A_t = A_R[::stride], A_t[::stride]
-        arm = lbs_points(self.arm, A_R, A_t)  # (T, A, 3)
-        posed, inside = self.inside(A_R.detach(), A_t.detach())
-        T, A = inside.shape
-        if counts is not None:
-            counts.append(inside.sum(1))
-        if not inside.any():
-            return arm.sum() * 0.0
-        with torch.no_grad():
-            body = posed[:, self.body_index]
-            normals = torch.nn.functional.normalize(lbs_vectors(self.body_n, A_R.detach()), dim=-1)
-            goal = torch.zeros(T, A, 3)
-            for t in inside.any(1).nonzero()[:, 0].tolist():
-                i = inside[t].nonzero()[:, 0]
-                _, j = cKDTree(body[t].numpy()).query(arm[t, i].detach().numpy())
-                j = torch.as_tensor(j)
-                goal[t, i] = body[t, j] + self.margin * normals[t, j]
-        # pseudo-Huber in arm radii: a shallow vertex is pushed as firmly as a deep one (the metric
-        # counts vertices, not depth), smooth at the goal
-        eps = 0.05
-        d = (((arm - goal) ** 2).sum(-1) / radius ** 2 + eps ** 2).sqrt() - eps
-        if frame_weights is not None:
-            d = d * frame_weights[::stride, None]
-        return (d * inside).sum() / (T * A)
+    def term(q, root):
+        posed = pose_sensors(tgt["sensors"], tgt["sensor_weights"], rotation_6d_to_matrix(q)[None], root[None],
+                             tgt["offsets"], CANONICAL_PARENTS)
+        pred = field_.compute(posed, sel, tgt["sensor_valid"], src["sensor_valid"], coords, height=tgt["height"])
+        return dmi({"field_src": field_src, "field_pred": pred})
+    return term
 
 
 def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0,
@@ -191,12 +396,6 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
     return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
 
 
-def update_multipliers(lam: torch.Tensor, violated: torch.Tensor, factor: float, low: float,
-                       high: float) -> torch.Tensor:
-    """Penalty multipliers: ×``factor`` where the goal is violated, ÷``factor`` elsewhere, within [low, high]."""
-    return torch.where(violated, lam * factor, lam / factor).clamp(low, high)
-
-
 def spline_basis(T: int, spacing: int) -> torch.Tensor:
     """(T, n) uniform cubic B-spline weights of ``n`` knots spaced ``spacing`` frames over ``T`` frames.
 
@@ -213,23 +412,6 @@ def spline_basis(T: int, spacing: int) -> torch.Tensor:
     basis = torch.zeros(T, n, dtype=torch.float64)
     basis.scatter_add_(1, idx, w)
     return basis.float()
-
-
-def window_starts(T: int, F: int, steps: int, generator: torch.Generator) -> list[int]:
-    """First frames of ``steps`` windows of ``F`` frames covering a ``T``-frame clip evenly.
-
-    Each pass tiles the clip with windows ``F`` apart from a random offset (the end windows clamped
-    into the clip), in a random order: every frame is in at least one window per pass, and window
-    borders move from pass to pass.
-    """
-    if T <= F:
-        return [0] * steps
-    out: list[int] = []
-    while len(out) < steps:
-        offset = int(torch.randint(0, F, (1,), generator=generator))
-        starts = torch.arange(offset - F, T, F).clamp(0, T - F).unique()
-        out += [int(starts[i]) for i in torch.randperm(len(starts), generator=generator)]
-    return out[:steps]
 
 
 def slice_selection(selection, frames: slice):
@@ -257,198 +439,3 @@ def _lowpass(knots: torch.Tensor, passes: int) -> torch.Tensor:
     for _ in range(passes if len(d) > 2 else 0):
         d = torch.cat([d[:1], 0.25 * d[:-2] + 0.5 * d[1:-1] + 0.25 * d[2:], d[-1:]])
     return d
-
-
-def refine_motion(source_motion, q_init, root, source, target, bank, field, steps: int = 100, lr: float = 0.02,
-                  weights: dict | None = None, progress: bool = False, knot_spacing: int = 5, frames_per_step: int = 96,
-                  seed: int = 0, smooth_passes: int = 1, inside_stride: int = 5, contact_slack: float = 0.25,
-                  smooth_init: bool = True, fixed_joints: tuple[str, ...] = ROOT,
-                  stiff_joints: dict[str, float] | None = None, adaptive: bool = True,
-                  contact_layout: str = "paper", inside_goal: float = 0.2, contact_margin: float = 0.02,
-                  adaptive_factor: float = 1.2, inside_range: tuple[float, float] = (1.0, 4.0),
-                  contact_range: tuple[float, float] = (0.2, 4.0),
-                  trace: list | None = None):
-    """Refine (T, 22, 6) rotations for the target; returns (q, root).
-
-    The result is the source's rotations plus a smooth curve: a residual on the 6D rotations at knots
-    every ``knot_spacing`` frames, a cubic B-spline in between, so refinement cannot add
-    frame-to-frame jitter. With ``smooth_init`` the curve starts as the least-squares spline fit of
-    the initial motion's departure from the source, low-passed over the knots (the network's output,
-    window by window, carries
-    high-frequency noise the source does not have: 1.17× the source's rotation jitter for the
-    quickstart model on Angry → AJ); without it the initial motion is kept whole and the curve starts
-    at 0. From Copy both are the same. Each step evaluates the losses on one window of
-    ``frames_per_step`` frames (:func:`window_starts`; all frames when the clip is shorter).
-
-    ``fixed_joints`` keep the initial motion's rotations (by default :data:`ROOT`); ``stiff_joints``
-    (name -> factor, by default :data:`STIFF_JOINTS`) multiply the ``rec`` term on those joints.
-
-    With ``adaptive`` (the default) the ``inside`` and ``contact`` weights carry multipliers, updated
-    after every step (:func:`update_multipliers`) against goals measured once on Copy (the source's
-    rotations on the target) for the same pair:
-
-    - ``inside``, one per frame, updated on the frames the step's push-out saw: ×``adaptive_factor``
-      where a frame still has more than ``inside_goal`` of Copy's inside arm vertices while the clip
-      keeps Copy's share of contacts (below), ÷ elsewhere, within ``inside_range``. Contacts come
-      first: pressed regardless, the push-out took Angry → AJ from the quickstart checkpoint to 0.12×
-      Copy's penetration but 0.23 of the contacts against Copy's 0.30. The ``smooth`` term of each
-      frame follows this multiplier;
-    - ``contact``, one for the clip: ×``adaptive_factor`` while the clip keeps a smaller share of the
-      source's hand contacts than Copy plus ``contact_margin`` (the kept-contact measure, from every
-      frame's latest count, :func:`~meshret.metrics.contact.kept_contacts_per_frame`), ÷ otherwise,
-      within ``contact_range``.
-      Clip-wide, not per frame: a hand that Copy keeps inside the belly is "kept" there and cannot
-      stay so once pushed out; contacts Copy lost elsewhere (other proportions) make up for it.
-
-    One weight set cannot serve every body: the contact term that keeps AJ's contacts pulls
-    Sporty_Granny's hands into her body where Copy had no contact to keep (Angry, the first 240
-    frames: Copy 0.9 % of arm vertices inside, refined 6.3 % with contacts held, 0.6 % without). The
-    multipliers relax the contacts once Copy's share is beaten and press the push-out where
-    penetration stays; the goals are relative to Copy because some penetration is the target mesh's
-    own (a shoulder folding under LBS) and no rotation removes it.
-    """
-    from tqdm.auto import tqdm
-
-    w = {**DEFAULT_WEIGHTS, **(weights or {})}
-    T = q_init.shape[0]
-    coords, parts = bank.coords, bank.parts
-    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
-    q_src = source_motion.rotations[None]
-    with torch.no_grad():
-        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q_src),
-                                 source_motion.root[None], src["offsets"], CANONICAL_PARENTS)
-    dense = _DenseBody(target)
-    inside = _InsideArms(target) if w.get("inside", 0.0) > 0 else None
-    ee = [JOINT_INDEX[n] for n in END_EFFECTORS]
-    with torch.no_grad():
-        glob_src = global_rotations(q_src, ee)
-    dmi = DMIConsistencyLoss()
-    h = float(target.height)
-    R_arm = tgt["arm_radius"]
-    arm = (parts == ARM_PARTS[0]) | (parts == ARM_PARTS[1])
-    from .sensors.bones import BONE_INDEX
-
-    # contacts on the metric's sensors, whatever layout the model was trained with: on the quickstart
-    # model's 144 sensors, Angry -> AJ kept Copy's share by their own count (the multiplier fell to
-    # its floor) but 0.24 by the metric's 288, against Copy's 0.30
-    from .data.bank import CharacterBank
-
-    cbank = CharacterBank.from_characters([source, target], contact_layout)
-    c_src, c_tgt = cbank.select(torch.tensor([0])), cbank.select(torch.tensor([1]))
-    c_body = ~((cbank.parts == ARM_PARTS[0]) | (cbank.parts == ARM_PARTS[1]))
-    hands = torch.isin(cbank.coords[:, 0].long(), torch.tensor([BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"]]))
-    both_valid = c_src["sensor_valid"][0] & c_tgt["sensor_valid"][0]
-    hand_idx, body_idx = hands.nonzero()[:, 0], c_body.nonzero()[:, 0]
-
-    def kept_contacts(posed_window, frames):
-        """(F, S, 3) the target's contact sensors -> (F,) kept and (F,) all source contacts (the metric's count)."""
-        return kept_contacts_per_frame(c_posed_src[frames, :, 0], posed_window, hand_idx, body_idx,
-                                       c_src["sensor_valid"][0], c_tgt["sensor_valid"][0],
-                                       float(src["arm_radius"][0]), float(R_arm[0]))
-    with torch.no_grad():
-        c_posed_src = pose_sensors(c_src["sensors"], c_src["sensor_weights"], rotation_6d_to_matrix(q_src),
-                                   source_motion.root[None], c_src["offsets"], CANONICAL_PARENTS)[0]
-
-    def contact_sensors(R_window, frames):
-        """(1, F, 22, 3, 3) rotations -> (F, S, 3) the target's contact sensors, posed."""
-        return pose_sensors(c_tgt["sensors"], c_tgt["sensor_weights"], R_window, root[None, frames],
-                            c_tgt["offsets"], CANONICAL_PARENTS)[0, :, :, 0]
-    basis = spline_basis(T, knot_spacing)
-    delta0 = torch.zeros(basis.shape[1], 22, 6)
-    if smooth_init:
-        residual = (q_init - q_src[0]).reshape(T, -1)
-        delta0 = _lowpass(torch.linalg.lstsq(basis, residual).solution.reshape(-1, 22, 6), 3)
-        q_init = q_src[0]
-    delta = delta0.clone().requires_grad_(True)
-    rec_weight = torch.ones(22, 1)
-    for name, factor in (STIFF_JOINTS if stiff_joints is None else stiff_joints).items():
-        rec_weight[JOINT_INDEX[name]] = float(factor)
-    if fixed_joints:  # no gradient, so Adam never moves them (the initial motion's rotation is kept)
-        free = torch.ones(1, 22, 1)
-        free[:, [JOINT_INDEX[n] for n in fixed_joints]] = 0.0
-        delta.register_hook(lambda g: g * free)
-    opt = torch.optim.Adam([delta], lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps, 1), eta_min=0.1 * lr)
-    gen = torch.Generator().manual_seed(seed)
-    F = min(T, frames_per_step)
-    with torch.no_grad():  # the source's pairs and (cleaned) field, once for the whole clip
-        sel_all = field.select(posed_src, src["sensor_valid"], parts)
-        field_src_all = field.compute(posed_src, sel_all, src["sensor_valid"], tgt["sensor_valid"], coords,
-                                      height=src["height"])
-        if hasattr(field, "clean_source"):
-            field_src_all = field.clean_source(field_src_all, posed_src, src["arm_radius"])
-    adaptive = adaptive and inside is not None
-    lam_in, lam_c = torch.ones(T), torch.ones(())  # per-frame push-out, one clip-wide contact multiplier
-    if adaptive:  # Copy's (the source's rotations on the target) per-frame figures: the goals
-        copy_inside, copy_kept, copy_pairs = torch.zeros(T), torch.zeros(T), torch.zeros(T)
-        with torch.no_grad():
-            for a in range(0, T, F):
-                sl = slice(a, a + F)
-                R0 = rotation_6d_to_matrix(q_src[0, sl])
-                copy_inside[sl] = inside.inside(*dense.pose(R0, root[sl])[4])[1].sum(1).float()
-                k, n = kept_contacts(contact_sensors(R0[None], sl), sl)
-                copy_kept[sl], copy_pairs[sl] = k.float(), n.float()
-        kept_now = copy_kept.clone()  # every frame's latest kept count (Copy's until a step sees it)
-        kept_goal = copy_kept.sum() + contact_margin * copy_pairs.sum()
-    bar = tqdm(window_starts(T, F, steps, gen), desc="meshret refine", disable=not progress)
-    for s in bar:
-        sl = slice(s, s + F)
-        q = q_init[sl] + torch.einsum("tn,njc->tjc", basis[sl], delta)
-        R = rotation_6d_to_matrix(q)[None]
-        sel, field_src = slice_selection(sel_all, sl), slice_field(field_src_all, sl)
-        posed = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root[None, sl], tgt["offsets"], CANONICAL_PARENTS)
-        field_pred = field.compute(posed, sel, tgt["sensor_valid"], src["sensor_valid"], coords, height=tgt["height"])
-        terms = {"dmi": dmi({"field_src": field_src, "field_pred": field_pred})}
-        terms["rec"] = (((q - q_src[0, sl]) ** 2) * rec_weight).mean()
-        terms["ef"] = (global_rotations(q, ee) - glob_src[0, sl]).pow(2).sum((-1, -2)).mean()
-        arm_pts, body_pts, body_n, joints, skin_tf = dense.pose(R[0], root[sl])
-        if F >= 3:
-            acc = joints[2:] - 2 * joints[1:-1] + joints[:-2]
-            # where the push-out is pressed, smoothness is pressed as much: the multipliers trade
-            # penetration against the fidelity terms, not against jitter (Angry -> Man from Copy,
-            # rotation jitter 1.08x the source's without, 0.97x with)
-            fw = lam_in[sl][1:-1, None].clone() if adaptive else torch.ones(F - 2, 1)
-            terms["smooth"] = ((acc ** 2).sum(-1) * fw).mean() / h ** 2 * 900.0
-        else:
-            terms["smooth"] = torch.zeros(())
-        sv = tgt["sensor_valid"][:, ~arm][:, None].expand(1, F, -1)
-        pv = tgt["sensor_valid"][:, arm][:, None].expand(1, F, -1)
-        if w["penetration"] > 0:
-            terms["penetration"] = penetration_penalty(posed[:, :, arm, 0], posed[:, :, ~arm, 0],
-                                                       posed[:, :, ~arm, 1], R_arm, sv, pv)
-        if w["vertex_penetration"] > 0:
-            terms["vertex_penetration"] = penetration_penalty(arm_pts[None], body_pts[None], body_n[None], R_arm)
-        counts: list = []
-        if inside is not None:
-            terms["inside"] = inside.term(*skin_tf, float(R_arm[0]), stride=inside_stride,
-                                          frame_weights=lam_in[sl].clone(), counts=counts)
-        c_posed = contact_sensors(R, sl)
-        terms["contact"] = contact_term(c_posed_src[sl, :, 0], c_posed, hands, c_body, both_valid,
-                                        src["arm_radius"][0], R_arm[0], contact_slack,
-                                        c_posed_src[sl, :, 1]) * lam_c
-        if adaptive:  # raise the push-out where a frame keeps too much of Copy's penetration, the
-            # contacts while the clip keeps fewer of the source's contacts than Copy does
-            kept_now[sl] = kept_contacts(c_posed.detach(), sl)[0].float()
-            short = kept_now.sum() < kept_goal
-            lam_c = update_multipliers(lam_c, short, adaptive_factor, *contact_range)
-            # the push-out is pressed only while the clip keeps Copy's contacts: contacts first
-            idx = torch.arange(s, s + F)[::inside_stride]
-            lam_in[idx] = update_multipliers(lam_in[idx], (counts[0] > inside_goal * copy_inside[idx]) & ~short,
-                                             adaptive_factor, *inside_range)
-        if w["curve"] > 0 and delta.shape[0] > 2:  # the correction's own acceleration, over all knots
-            terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
-        loss = sum(w[k] * v for k, v in terms.items())
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        if trace is not None:
-            trace.append({**{k: float(v.detach()) for k, v in terms.items()},
-                          "lam_inside": float(lam_in.mean()), "lam_contact": float(lam_c)})
-        if progress:
-            bar.set_postfix({k: f"{float(v):.4f}" for k, v in terms.items()})
-    with torch.no_grad():
-        d = _lowpass(delta.detach(), smooth_passes)  # windows meet without steps
-        q_full = q_init + torch.einsum("tn,njc->tjc", basis, d)
-        q_out = matrix_to_6d(rotation_6d_to_matrix(q_full))
-    return q_out, root

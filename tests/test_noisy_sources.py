@@ -106,23 +106,29 @@ def test_penetration_loss_zero_outside_positive_inside_with_an_outward_gradient(
     assert step[2] > 0 and step[:2].abs().max() < 1e-6  # descent moves the point out along the normal
 
 
-def test_refine_inside_term_pushes_a_buried_hand_out():
-    from meshret.refine import _InsideArms
+def test_fast_body_query_is_the_box_distance_and_pushes_the_hand_out():
+    """The refinement's push-out query (meshret.body_sdf) on a hand sphere sunk in a torso box: its signed
+    distance is the box's analytic one, and its gradient moves the hand out through the front face
+    while the body, the fixed reference, gets none."""
+    from meshret.body_sdf import build_body_sdf
 
-    ch, _ = _torso_and_hand(1.37)
-    term = _InsideArms(ch, n_arm=10_000, margin=0.0)
+    ch, inside = _torso_and_hand(3.6)
+    sdf = build_body_sdf(ch, voxel=0.5)
+    hand = ch.vertices[ch.parts == PART_INDEX["left_arm"]]
+    q = np.abs(hand.numpy()) - HALF  # analytic box signed distance
+    truth = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(1), 0)
     A_R = torch.eye(3).expand(1, 22, 3, 3).clone()
     A_t = torch.zeros(1, 22, 3, requires_grad=True)
-    value = term.term(A_R, A_t, RADIUS)
-    assert value.item() > 0
-    value.backward()
+    from meshret.kinematics import expand_points, lbs_points
+
+    x = lbs_points(expand_points(hand, ch.weights[ch.parts == PART_INDEX["left_arm"]]), A_R, A_t)
+    s = sdf.query(x, A_R.detach(), A_t.detach())[0]
+    assert ((s < 0).numpy() == inside).mean() == 1.0
+    assert np.abs(s.detach().numpy() - truth).max() < 0.3
+    torch.relu(0.5 - s).sum().backward()
     step = -A_t.grad[0, JOINT_INDEX["LeftHand"]]
     assert step[2] > 0 and step[2] > 10 * step[:2].abs().max()  # out through the front face
-    assert A_t.grad[0, JOINT_INDEX["Hips"]].abs().max() == 0  # the body is the fixed reference
-    with torch.no_grad():  # move the hand 8 cm out: nothing inside, the term is exactly zero
-        A_t2 = torch.zeros(1, 22, 3)
-        A_t2[0, JOINT_INDEX["LeftHand"], 2] = 8.0
-    assert term.term(A_R, A_t2, RADIUS).item() == 0.0
+    assert A_t.grad[0, JOINT_INDEX["Hips"]].abs().max() == 0
 
 
 def test_clean_field_turns_sinking_pairs_into_contact():

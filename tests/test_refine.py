@@ -1,4 +1,4 @@
-"""The pieces of test-time refinement: the spline correction, the window tiling, the sliced source field."""
+"""Test-time refinement: the spline correction, the sliced source field, convergence, the options, the terms."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import meshret
-from meshret.refine import slice_field, slice_selection, spline_basis, window_starts
+from meshret.refine import slice_field, slice_selection, spline_basis
 from tests.conftest import shared_path
 
 
@@ -26,18 +26,6 @@ def test_spline_basis_is_a_smooth_partition_of_unity():
                      u - u.floor().clamp(max=11))
     acc_lin = (lin[2:] - 2 * lin[1:-1] + lin[:-2]).abs()
     assert acc.max() < 0.5 * acc_lin.max()
-
-
-def test_windows_cover_the_clip_evenly():
-    gen = torch.Generator().manual_seed(0)
-    T, F = 576, 96
-    starts = window_starts(T, F, 120, gen)
-    assert len(starts) == 120 and min(starts) >= 0 and max(starts) <= T - F
-    visits = torch.zeros(T)
-    for s in starts:
-        visits[s:s + F] += 1
-    assert visits.min() > 0.75 * visits.mean() and visits.max() < 2.0 * visits.mean()  # the ends: up to twice
-    assert window_starts(50, 96, 3, gen) == [0, 0, 0]
 
 
 def test_sliced_source_field_equals_the_windows_own():
@@ -70,27 +58,55 @@ def test_retarget_refine_flag_alone_means_the_default_steps():
 
     base = ["retarget", "--ckpt", "none", "--motion", "a.bvh", "--target", "b.npz", "--out", "c.bvh"]
     parser = build_parser()
-    assert parser.parse_args(base + ["--refine"]).refine == DEFAULT_REFINE_STEPS == 400
+    assert parser.parse_args(base + ["--refine"]).refine == DEFAULT_REFINE_STEPS
     assert parser.parse_args(base + ["--refine", "3"]).refine == 3
     assert parser.parse_args(base).refine is None
 
 
-def test_refinement_moves_the_limbs_and_keeps_the_root():
-    """The root keeps Copy's rotation exactly (free, it random-walks: nothing but ``rec`` and ``ef``
-    sees the facing); the arms are moved out of the body."""
-    from meshret.refine import ROOT
+def test_refinement_moves_the_arms_and_keeps_the_hips_and_legs():
+    """The hips and legs keep the starting motion exactly (free, the facing random-walks: nothing but
+    ``rec`` sees it); the arms move; the torso stays within the posture bar of Copy."""
+    from meshret.metrics.posture import torso_deviation
+    from meshret.refine import LEGS, ROOT
     from meshret.retarget import Retargeter
     from meshret.skeleton import JOINT_INDEX
 
     src = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
     tgt = meshret.load_character(shared_path("mixamo", "characters", "Peasant_Man.npz"))
-    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(100, 124)
+    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(100, 130)
     copy = Retargeter.copy().retarget(m, src, tgt)
-    refined = Retargeter.copy().retarget(m, src, tgt, refine=4)
-    torso = [JOINT_INDEX[n] for n in ROOT]
+    report: dict = {}
+    refined = Retargeter.copy().retarget(m, src, tgt, refine=8, refine_options={"min_steps": 8, "report": report})
+    kept = [JOINT_INDEX[n] for n in ROOT + LEGS]
     limbs = [JOINT_INDEX[n] for n in ("LeftArm", "RightArm", "LeftForeArm", "RightForeArm")]
-    assert torch.allclose(refined.rotations[:, torso], copy.rotations[:, torso], atol=1e-5)
+    assert torch.allclose(refined.rotations[:, kept], copy.rotations[:, kept], atol=1e-5)
     assert (refined.rotations[:, limbs] - copy.rotations[:, limbs]).abs().max() > 1e-3
+    assert report["steps"] == 8 and not report["converged"]
+    assert report["after"]["penetration"] < report["before"]["penetration"]  # Copy: 49 % of Angry inside
+    from meshret.kinematics import forward_kinematics
+    from meshret.skeleton import CANONICAL_PARENTS
+
+    g = [forward_kinematics(x.matrices(), x.root, tgt.skeleton.offsets, CANONICAL_PARENTS)[0] for x in (refined, copy)]
+    assert torso_deviation(*g).max() < 10.0
+
+
+def test_convergence_stops_on_a_plateau_not_before_min_steps():
+    from meshret.refine import RefineOptions, converged
+
+    o = RefineOptions(max_steps=100, min_steps=10, patience=4, tol=0.01)
+    falling = [100.0 * 0.9 ** k for k in range(30)]
+    assert not converged(falling[:9], o)  # below min_steps
+    assert not converged(falling, o)  # 10 % a step: still falling
+    flat = falling[:12] + [falling[11]] * 8
+    assert converged(flat, o)
+    assert converged([1.0] * 100, o) and converged(falling + [0.0] * 70, o)  # max_steps
+
+
+def test_unknown_refine_option_is_refused():
+    from meshret.refine import refine_motion
+
+    with pytest.raises(TypeError, match="unknown option"):
+        refine_motion(None, torch.zeros(3, 22, 6), torch.zeros(3, 3), None, None, bogus=1)
 
 
 def test_per_frame_kept_contacts_add_up_to_the_metric():
@@ -113,37 +129,3 @@ def test_per_frame_kept_contacts_add_up_to_the_metric():
         s_t, n_t = kept_contact_share(src[t:t + 1], tgt[t:t + 1], hands.nonzero()[:, 0], (~hands).nonzero()[:, 0],
                                       valid, valid, 2.0, 2.4)
         assert int(pairs[t]) == n_t and (n_t == 0 or int(kept[t]) == round(float(s_t) * n_t))
-
-
-def test_multipliers_rise_where_a_goal_is_missed_and_stay_in_range():
-    from meshret.refine import update_multipliers
-
-    lam = torch.tensor([1.0, 1.0, 3.9, 0.25])
-    out = update_multipliers(lam, torch.tensor([True, False, True, False]), 1.2, 0.2, 4.0)
-    assert torch.allclose(out, torch.tensor([1.2, 1 / 1.2, 4.0, 0.25 / 1.2]))
-    assert update_multipliers(torch.tensor([0.2]), torch.tensor([False]), 1.2, 0.2, 4.0).item() == pytest.approx(0.2)
-
-
-def test_adaptive_refinement_presses_contacts_first_then_the_push_out():
-    """From Copy on a penetrating real pair: while the clip keeps Copy's share of contacts (a goal
-    always met, ``contact_margin=-1``) the push-out multiplier rises and the contact one falls; while
-    it does not (``contact_margin=1``, never met) the contact multiplier rises and the push-out one
-    stays at 1. ``adaptive=False`` leaves both at 1."""
-    from meshret.retarget import Retargeter
-
-    src = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
-    tgt = meshret.load_character(shared_path("mixamo", "characters", "Peasant_Man.npz"))
-    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(100, 124)
-
-    def trace(steps, **options):
-        out: list = []
-        Retargeter.copy().retarget(m, src, tgt, refine=steps, refine_options={"trace": out, **options})
-        return out
-
-    met = trace(4, contact_margin=-1.0)
-    assert met[-1]["lam_inside"] > 1.0 and met[-1]["lam_contact"] == pytest.approx(1.2 ** -4)
-    assert all(1.0 <= t["lam_inside"] <= 4.0 and 0.2 <= t["lam_contact"] <= 4.0 for t in met)
-    missed = trace(4, contact_margin=1.0)
-    assert all(t["lam_inside"] == 1.0 for t in missed) and missed[-1]["lam_contact"] == pytest.approx(1.2 ** 4)
-    off = trace(2, adaptive=False)
-    assert all(t["lam_inside"] == 1.0 and t["lam_contact"] == 1.0 for t in off)

@@ -8,8 +8,8 @@ from pathlib import Path
 from ..errors import FileFormatError
 
 
-#: Adam steps of ``--refine`` without a number (each on a window of 96 frames, see meshret.refine).
-DEFAULT_REFINE_STEPS = 400
+#: At most this many whole-clip steps for ``--refine`` without a number (it stops on convergence, see meshret.refine).
+DEFAULT_REFINE_STEPS = 80
 
 
 def add_arguments(p) -> None:

@@ -1,0 +1,204 @@
+"""A fast, differentiable inside / signed-distance query of a posed character's body (arms excluded).
+
+The exact inside test, the penetration metric's winding number (:mod:`meshret.metrics.penetration`,
+~17 ms per frame for all arm vertices), is far too slow to sit in every step of an optimisation over
+a whole clip, and it has no useful gradient. :class:`BodySDF` is the cheap stand-in:
+
+- **Built once per character, in the rest pose.** The body surface is the metric's own one (the mesh
+  minus the arm faces, the shoulder cuts capped: :func:`~meshret.metrics.penetration.split_body`).
+  Its signed distance (cm, negative inside) is sampled on a regular grid over the body's bounding
+  box (``voxel`` cm, default 1), and every body joint ``j`` gets a coarser *region* grid
+  ``m_j(x) = w_j(x) / max_k w_k(x)``: the skin weights of the nearest body vertices, relative to the
+  dominant one (1 where ``j`` dominates, 0 far from it).
+- **Posed by rigid pieces.** A posed point ``x`` is mapped into every body joint's rest space with
+  the inverse of that joint's skinning transform, ``x_j = A_j⁻¹ x``, and the body is the union of its
+  rigidly moved pieces: ``s(x) = min_j [ sdf(x_j) + β · relu(m0 − m_j(x_j)) / m0 ]`` (``β`` = :data:`PENALTY`,
+  ``m0`` = 0.6), so piece ``j`` counts only where it owns the rest surface. In the rest pose this is
+  the rest body's signed distance exactly; under a pose it is exact wherever LBS is rigid, and at a
+  bending joint it is the union of the two neighbouring pieces. Samples use trilinear
+  :func:`torch.nn.functional.grid_sample`, so ``s`` is differentiable in ``x`` (and in the
+  transforms; callers that must only move the arms detach them).
+
+The grid is built with libigl's signed distance, signed by its fast winding number
+(``igl.signed_distance(..., SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER)``): the Mixamo bodies are not
+watertight (see the penetration module), so a pseudo-normal or ray-parity sign would be wrong near
+holes; libigl is a well-kept C++ implementation (AABB tree + Barill et al. 2018) and does the ~10⁶
+grid points in seconds, where our own torch winding tree is built for arm vertices per frame.
+Results are cached by the character's content (``character.digest()``), like the sensors, in
+memory and under ``$MESHRET_CACHE`` (``~/.cache/meshret/sensors`` by default).
+
+Agreement with the exact winding number is tested in ``tests/test_body_sdf.py`` (sign of posed arm
+vertices, depth in cm) on real and procedural bodies.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+#: Bump when the grid construction changes; part of the cache key.
+VERSION = 2
+
+#: cm added to a piece's distance where it owns none of the rest surface (deeper than any body).
+PENALTY = 100.0
+
+_MEMORY: dict[str, "BodySDF"] = {}
+
+
+@dataclass
+class BodySDF:
+    """Signed-distance grid of a character's rest body and the body joints' region grids.
+
+    Attributes:
+        sdf: (1, 1, D, H, W) signed distance in cm (negative inside), grid index order (z, y, x).
+        region: (J, 1, d, h, w) ``m_j`` of each body joint (coarser grid over the same box).
+        weights: (1, J, d, h, w) the pieces' skin weights there, normalised (for the inverse LBS).
+        joints: (J,) canonical joint indices of the pieces.
+        lo, hi: (3,) the box's corners in rest space (cm); both grids span it exactly.
+        voxel: the signed-distance grid's spacing (cm).
+    """
+
+    sdf: torch.Tensor
+    region: torch.Tensor
+    weights: torch.Tensor
+    joints: torch.Tensor
+    lo: torch.Tensor
+    hi: torch.Tensor
+    voxel: float
+    threshold: float = 0.6
+
+    def to_dict(self) -> dict:
+        return {"sdf": self.sdf, "region": self.region, "weights": self.weights, "joints": self.joints, "lo": self.lo, "hi": self.hi,
+                "voxel": torch.tensor(self.voxel), "threshold": torch.tensor(self.threshold)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BodySDF":
+        return cls(d["sdf"], d["region"], d["weights"], d["joints"], d["lo"], d["hi"], float(d["voxel"]), float(d["threshold"]))
+
+    def _normalised(self, p: torch.Tensor) -> torch.Tensor:
+        """Rest-space points (..., 3) -> grid_sample coordinates in [-1, 1] (x, y, z order)."""
+        return (p - self.lo) / (self.hi - self.lo) * 2.0 - 1.0
+
+    def rest_query(self, points: torch.Tensor) -> torch.Tensor:
+        """(P, 3) rest-space points -> (P,) the rest body's signed distance (cm, trilinear)."""
+        g = self._normalised(points).reshape(1, 1, 1, -1, 3)
+        return torch.nn.functional.grid_sample(self.sdf, g, align_corners=True, padding_mode="border").reshape(-1)
+
+    def query(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor) -> torch.Tensor:
+        """Signed distance of posed points to the posed body (cm, negative inside).
+
+        Args:
+            points: (T, P, 3) posed points (cm).
+            A_R, A_t: (T, 22, 3, 3), (T, 22, 3) the pose's skinning transforms
+                (:func:`~meshret.kinematics.skinning_transforms`).
+
+        Returns:
+            (T, P) signed distances, differentiable in ``points`` and the transforms.
+        """
+        T, P, _ = points.shape
+        J = len(self.joints)
+        R, t = A_R[:, self.joints], A_t[:, self.joints]  # (T, J, 3, 3), (T, J, 3)
+        # x_j = R_jᵀ (x − t_j), for every piece j: (J, T, P, 3)
+        local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
+        g = self._normalised(local)
+        s = torch.nn.functional.grid_sample(self.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
+                                            padding_mode="border").reshape(J, T, P)
+        m = torch.nn.functional.grid_sample(self.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
+                                            padding_mode="border").reshape(J, T, P)
+        # a piece outside its own region is pushed far out (PENALTY cm at m = 0), without gradient:
+        # the push-out follows the surface's distance field, not the region boundaries
+        penalty = (PENALTY * torch.relu(self.threshold - m) / self.threshold).detach()
+        return (s + penalty).min(0).values
+
+    def inside(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor) -> torch.Tensor:
+        """(T, P) bool: the posed points the fast query finds inside the body (no gradient)."""
+        with torch.no_grad():
+            return self.query(points, A_R, A_t) < 0
+
+
+def _grid_points(lo: np.ndarray, n: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(D*H*W, 3) points of an (n_x, n_y, n_z) grid in (z, y, x) order, x fastest (grid_sample's layout)."""
+    axes = [lo[i] + step[i] * np.arange(n[i]) for i in range(3)]
+    z, y, x = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], 1)
+
+
+def build_body_sdf(character, voxel: float = 1.0, region_voxel: float = 2.0, pad: float = 6.0,
+                   min_vertices: int = 20) -> BodySDF:
+    """Build the grids of a character (see the module docstring); ~1–3 s for a Mixamo body.
+
+    Args:
+        voxel: signed-distance grid spacing (cm).
+        region_voxel: region grid spacing (cm); skin weights vary slowly.
+        pad: margin around the body's box (cm); points beyond it read the border (outside).
+        min_vertices: a joint becomes a piece when it dominates at least this many body vertices.
+    """
+    import igl
+    from scipy.spatial import cKDTree
+
+    from .metrics.penetration import split_body
+
+    rest = character.vertices.float()
+    split = split_body(character.faces, character.parts, rest)
+    verts = split.extend(rest[None])[0].double().numpy()
+    faces = split.faces.numpy().astype(np.int64)
+    used = np.unique(faces)
+    lo = verts[used].min(0) - pad
+    hi = verts[used].max(0) + pad
+    n = np.maximum(2, np.ceil((hi - lo) / voxel).astype(int) + 1)
+    hi = lo + (n - 1) * voxel  # the grid spans the box exactly
+    pts = _grid_points(lo, n, np.full(3, voxel))
+    s, _, _, _ = igl.signed_distance(pts, verts, faces, sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER)
+    sdf = torch.tensor(s, dtype=torch.float32).reshape(1, 1, int(n[2]), int(n[1]), int(n[0]))
+
+    # pieces: the joints that dominate body vertices; region weights from the 4 nearest body vertices
+    w = character.weights.float()
+    body_v = split.body_index
+    dom = w[body_v].argmax(1)
+    counts = torch.bincount(dom, minlength=w.shape[1])
+    joints = (counts >= min_vertices).nonzero()[:, 0]
+    wb = w[body_v][:, joints]
+    wb = wb / wb.sum(1, keepdim=True).clamp_min(1e-8)
+    nr = np.maximum(2, np.ceil((hi - lo) / region_voxel).astype(int) + 1)
+    step_r = (hi - lo) / (nr - 1)
+    rpts = _grid_points(lo, nr, step_r)
+    dist, idx = cKDTree(rest[body_v].double().numpy()).query(rpts, k=4)
+    inv = torch.tensor(1.0 / np.maximum(dist, 1e-3), dtype=torch.float32)
+    wg = (wb[torch.as_tensor(idx)] * inv[..., None]).sum(1) / inv.sum(1, keepdim=True)  # (Pr, J)
+    m = wg / wg.max(1, keepdim=True).values.clamp_min(1e-8)
+    shape = (int(nr[2]), int(nr[1]), int(nr[0]))
+    region = m.T.reshape(len(joints), 1, *shape).contiguous()
+    weights = wg.T.reshape(1, len(joints), *shape).contiguous()
+    return BodySDF(sdf, region, weights, joints, torch.tensor(lo, dtype=torch.float32), torch.tensor(hi, dtype=torch.float32),
+                   float(voxel))
+
+
+def body_sdf(character, voxel: float = 1.0, cache: bool | str = True) -> BodySDF:
+    """The character's :class:`BodySDF`, cached by content (memory and ``$MESHRET_CACHE``), like the sensors."""
+    from .atomic import atomic_torch_save
+    from .sensors.scs import cache_dir
+
+    key = f"bodysdf-{character.digest()}-{voxel:g}-{VERSION}"
+    if cache and key in _MEMORY:
+        return _MEMORY[key]
+    path = cache_dir() / f"{key}.pt"
+    out = None
+    if cache is True and path.exists():
+        try:
+            out = BodySDF.from_dict(torch.load(path, weights_only=True))
+        except Exception:  # a corrupt or foreign file: rebuild and overwrite
+            out = None
+    if out is None:
+        out = build_body_sdf(character, voxel)
+        if cache is True:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                atomic_torch_save(out.to_dict(), path)
+            except OSError as exc:  # a read-only home must not stop a retarget
+                warnings.warn(f"could not write the body SDF cache {path}: {exc}", stacklevel=2)
+    if cache:
+        _MEMORY[key] = out
+    return out

@@ -1,0 +1,120 @@
+"""The fast body query (meshret.body_sdf) against the exact winding number and exact distances.
+
+Truth: the penetration metric's winding number on the posed, capped body (inside: ``w > 0.5``) and
+libigl's exact point-to-mesh distance to that posed surface, neither of which uses the grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import meshret
+from meshret.body_sdf import body_sdf
+from meshret.kinematics import forward_kinematics, skinning_transforms
+from meshret.metrics.penetration import penetration, split_body
+from meshret.metrics.posing import pose_vertices
+from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+from tests.conftest import shared_path
+
+
+def _compare(ch, R: torch.Tensor, root: torch.Tensor) -> tuple[float, float, float]:
+    """(sign agreement over posed arm vertices, mean |depth error| cm over the inside ones, inside share)."""
+    import igl
+
+    posed = pose_vertices(ch, R, root)
+    split = split_body(ch.faces, ch.parts, ch.vertices)
+    exact = penetration(posed, ch.faces, ch.parts, split=split).winding > 0.5  # (T, A), arm_index order
+    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
+    arm = posed[:, split.arm_index]
+    s = body_sdf(ch).query(arm, A_R, A_t)
+    errors = []
+    faces = split.faces.numpy().astype(np.int64)
+    for t in range(arm.shape[0]):
+        i = exact[t].nonzero()[:, 0]
+        if len(i):
+            V = split.extend(posed[t:t + 1])[0].double().numpy()
+            d, _, _, _ = igl.signed_distance(arm[t, i].double().numpy(), V, faces)
+            errors.append((torch.tensor(np.abs(d), dtype=torch.float32) + s[t, i]).abs())  # depth = -s
+    err = torch.cat(errors) if errors else torch.zeros(0)
+    return float(((s < 0) == exact).float().mean()), float(err.mean()) if len(err) else 0.0, float(exact.float().mean())
+
+
+def _arms_into_the_belly(n: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
+    """(n, 22, 3, 3) rest-relative rotations: the arms swung down and across the torso, deeper and deeper,
+    the spine bent a little; (n, 3) root at the origin."""
+    import roma
+
+    R = torch.eye(3).repeat(n, 22, 1, 1)
+    for k in range(n):
+        a = k / (n - 1)
+        for side, sign in (("Left", 1.0), ("Right", -1.0)):
+            down = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, -sign * math.radians(70.0)]))
+            fwd = roma.rotvec_to_rotmat(torch.tensor([0.0, sign * math.radians(40.0 + 50.0 * a), 0.0]))
+            R[k, JOINT_INDEX[f"{side}Arm"]] = fwd @ down
+            R[k, JOINT_INDEX[f"{side}ForeArm"]] = roma.rotvec_to_rotmat(torch.tensor([0.0, sign * math.radians(60.0 * a), 0.0]))
+        R[k, JOINT_INDEX["Spine1"]] = roma.rotvec_to_rotmat(torch.tensor([math.radians(10.0 * a), 0.0, 0.0]))
+    return R, torch.zeros(n, 3)
+
+
+def test_rest_pose_is_the_rest_body():
+    """In the rest pose the query is the grid itself: hips and head inside, the T-posed arms outside."""
+    from meshret.data.bodies import make_character
+
+    ch = make_character("average", seed=0)
+    sdf = body_sdf(ch)
+    assert sdf.rest_query(ch.rest_joints[[JOINT_INDEX["Spine1"], JOINT_INDEX["Head"]]]).max() < -2.0
+    split = split_body(ch.faces, ch.parts, ch.vertices)
+    I, z = torch.eye(3).expand(1, 22, 3, 3), torch.zeros(1, 22, 3)
+    hands = ch.vertices[ch.weights[:, JOINT_INDEX["LeftHand"]] > 0.9]
+    assert (sdf.query(hands[None], I, z) > 1.0).all()
+    body = ch.vertices[split.body_index]
+    assert sdf.rest_query(body).abs().mean() < 0.3  # on the surface (cm)
+
+
+def test_fast_query_matches_the_winding_number_on_a_procedural_body():
+    from meshret.data.bodies import make_character
+
+    ch = make_character("average", seed=0)
+    R, root = _arms_into_the_belly()
+    agree, depth_err, inside = _compare(ch, R, root)
+    assert inside > 0.02, "the poses must put arm vertices inside the body for the test to mean anything"
+    assert agree >= 0.99
+    assert depth_err < 0.5
+
+
+@pytest.mark.parametrize("target", ["AJ", "Man"])
+def test_fast_query_matches_the_winding_number_on_real_characters(target):
+    from meshret.retarget import Retargeter
+
+    chars = shared_path("mixamo", "characters")
+    src, tgt = meshret.load_character(chars / "Mousey.npz"), meshret.load_character(chars / f"{target}.npz")
+    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Gangnam Style.bvh")).resample(30)
+    copy = Retargeter.copy().retarget(m, src, tgt)
+    idx = torch.arange(0, copy.num_frames, 8)
+    agree, depth_err, inside = _compare(tgt, copy.matrices()[idx], copy.root[idx])
+    assert inside > 0.02
+    assert agree >= 0.99
+    assert depth_err < 0.5
+
+
+def test_push_out_moves_the_arm_not_the_body():
+    """With the body's transforms detached (as refinement uses it), the gradient of an inside arm point's
+    signed distance points out of the body, and no gradient reaches the body's joints."""
+    from meshret.data.bodies import make_character
+
+    ch = make_character("average", seed=0)
+    sdf = body_sdf(ch)
+    chest = ch.rest_joints[JOINT_INDEX["Spine1"]]
+    p = (chest + torch.tensor([0.0, 0.0, 3.0]))[None, None].clone().requires_grad_(True)  # inside, in front
+    A_R = torch.eye(3).expand(1, 22, 3, 3).clone().requires_grad_(True)
+    A_t = torch.zeros(1, 22, 3, requires_grad=True)
+    s = sdf.query(p, A_R.detach(), A_t.detach())
+    assert s.item() < 0
+    s.sum().backward()
+    assert p.grad[0, 0, 2] > 0.8  # d s / d z: out through the front (+Z)
+    assert A_R.grad is None and A_t.grad is None
