@@ -59,7 +59,7 @@ ROOT = ("Hips",)
 LEGS = ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase")
 #: ``rec`` factors of joints that should move little (the torso's lean changes what the motion means).
 STIFF_JOINTS = {"Spine": 10.0, "Spine1": 10.0, "Spine2": 10.0}
-DEFAULT_WEIGHTS = {"dmi": 0.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "inside": 500.0, "contact": 15.0,
+DEFAULT_WEIGHTS = {"dmi": 0.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "inside": 600.0, "contact": 15.0,
                    "curve": 3000.0, "hand_dir": 4.0, "hand_torso": 50.0, "torso": 3.0}
 _CHEST = JOINT_INDEX["Spine2"]
 _HANDS = (JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"])
