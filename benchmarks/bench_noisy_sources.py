@@ -12,7 +12,8 @@ the target and compares it with Copy (the source's rotations on the target) on t
 - ``torso_max`` / ``torso_mean``: the hips' and spine's deviation from Copy, degrees (max / mean over frames);
 - ``rot_jitter``: angular acceleration of the global rotations, against the source's; ``jitter``: the
   height-normalised positional jitter, against Copy's;
-- ``wall``: the subprocess's wall time, and ``per20``: scaled to a 20-s clip.
+- ``wall``: the subprocess's wall time, and ``per20``: scaled to a 20-s clip; ``cpu``: its CPU time
+  (user + system, all threads), the figure that survives a busy machine.
 
 A row passes (issue 15) when pen <= 0.3x Copy, kept >= Copy, cerr <= Copy, hand_cos >= Copy - 0.01,
 torso_max <= 10 deg, rot_jitter <= 1.05x source and jitter <= 1.05x Copy; the run passes when every
@@ -28,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -136,22 +138,24 @@ def main(argv=None) -> int:
                 for label, ckpt in runs:
                     if label == "old":
                         out = old_dir / f"{perf}_{clip}_{tname}.bvh"
-                        wall = old_times.get((perf, clip, tname), float("nan"))
+                        wall, cpu = old_times.get((perf, clip, tname), float("nan")), float("nan")
                     else:
                         out = Path(tmp) / f"{perf}_{clip}_{tname}_{label}.bvh"
                         cmd = [sys.executable, "-m", "meshret", "retarget", "--ckpt", ckpt or "none", "--motion",
                                str(path), "--source", str(chars / f"{perf}.npz"), "--target", str(chars / f"{tname}.npz"),
                                "--out", str(out), "--refine"] + ([str(args.steps)] if args.steps is not None else [])
-                        t0 = time.perf_counter()
+                        t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
                         proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
                         wall = time.perf_counter() - t0
+                        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                        cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
                         if proc.returncode:
                             print(proc.stderr[-3000:], file=sys.stderr)
                             return proc.returncode
                     res = meshret.load_motion(out).resample(30)
                     fr = figures(measure(tgt, res, S_tgt, args.stride))
                     row = {"clip": f"{perf}/{clip}", "target": tname, "model": label, "frames": motion.num_frames,
-                           "seconds": motion.num_frames / 30.0, "wall_s": wall,
+                           "seconds": motion.num_frames / 30.0, "wall_s": wall, "cpu_s": cpu,
                            "per20_s": wall * 20.0 / (motion.num_frames / 30.0),
                            **{f"{k}_copy": v for k, v in fc.items()}, **fr,
                            "pen_ratio": fr["pen"] / max(fc["pen"], 1e-9), "rot_jitter_source": ms["rot_jitter"],
@@ -163,7 +167,7 @@ def main(argv=None) -> int:
                           f"({row['pen_ratio']:.2f}x) kept {fc['kept']:.2f} -> {fr['kept']:.2f} cerr {fc['cerr']:.3f} -> "
                           f"{fr['cerr']:.3f} hand cos {fc['hand_cos']:.3f} -> {fr['hand_cos']:.3f} torso max "
                           f"{fr['torso_max']:.1f} deg (mean {fr['torso_mean']:.1f}) rot jitter {row['rot_jitter_ratio']:.3f}x "
-                          f"source, jitter {row['jitter_ratio_copy']:.3f}x Copy  {wall:.1f} s ({row['per20_s']:.1f} s "
+                          f"source, jitter {row['jitter_ratio_copy']:.3f}x Copy  {wall:.1f} s, CPU {cpu:.1f} s ({row['per20_s']:.1f} s "
                           f"per 20 s)  {'ok' if row['ok'] else 'FAIL'}", flush=True)
     for label in sorted({r["model"] for r in rows}):
         sel = [r for r in rows if r["model"] == label]

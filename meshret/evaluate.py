@@ -59,6 +59,8 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("contact_error", "Contact Error", "arm radii squared"),
     ("penetration", "Penetration (%)", "% of arm vertices inside the body, mean over frames"),
     ("jitter", "Jitter", "1/s^2 (joint acceleration over height)"),
+    ("hand_cosine", "Hand cos", "hand->head / hand->hand direction cosine with the source, mean over frames"),
+    ("torso_dev", "Torso dev", "deg, hips/spine global rotation from the source's (= Copy's), per-frame max, mean"),
 )
 METRICS = tuple(k for k, _, _ in COLUMNS)
 RESERVED_ROWS = ("Source", "Copy")
@@ -113,6 +115,7 @@ class _Posed:
     penetration: torch.Tensor  # (T',) per-frame ratios on the sampled frames
     jitter_sum: float
     jitter_n: int
+    glob: torch.Tensor | None = None  # (T, 22, 3, 3) global rotations (posture metrics)
 
 
 def _pose(character, motion: Motion, geometry: MetricGeometry, penetration_stride: int) -> _Posed:
@@ -131,7 +134,19 @@ def _pose(character, motion: Motion, geometry: MetricGeometry, penetration_strid
         verts = pose_vertices(character, R[sub], root[sub])
         ratio = penetration(verts, character.faces, character.parts, split=g.body_split).ratio
         jit = jitter_values(joints, float(character.height), motion.fps)
-    return _Posed(joints, sensors, g.sensor_valid, ratio, float(jit.double().sum()), int(jit.numel()))
+        from .kinematics import forward_kinematics
+
+        glob = forward_kinematics(R, root, character.skeleton.offsets, CANONICAL_PARENTS)[0]
+    return _Posed(joints, sensors, g.sensor_valid, ratio, float(jit.double().sum()), int(jit.numel()), glob)
+
+
+def _posture(src: _Posed, posed: _Posed) -> dict:
+    """Hand-direction cosine and torso deviation (:mod:`meshret.metrics.posture`) of a posed clip against the source."""
+    from .metrics.posture import hand_direction_cosine_per_frame, torso_deviation
+
+    T = posed.joints.shape[0]
+    return {"hand_cosine": _stat(hand_direction_cosine_per_frame(src.joints, posed.joints).mean(), T),
+            "torso_dev": _stat(torso_deviation(posed.glob, src.glob).mean(), T)}
 
 
 def _stat(value, n) -> dict:
@@ -181,6 +196,7 @@ def pair_rows(source_motion: Motion, source, target, outputs: dict[str, Motion],
         out["penetration"] = _stat(100.0 * float(posed.penetration.double().mean()) if len(posed.penetration) else 0.0,
                                    len(posed.penetration))
         out["jitter"] = _stat(posed.jitter_sum / posed.jitter_n if posed.jitter_n else 0.0, posed.jitter_n)
+        out.update(_posture(src, posed))  # issue 15: meshret.metrics.posture
         return out
 
     rows = {"Source": row(src, r_src, with_mse=False)}
