@@ -184,7 +184,7 @@ class _Pair:
         """(F, 22, 6) rotations of the clip's ``frames`` (all when None) -> the loss terms (differentiable)."""
         o = self.opts
         fr = slice(None) if frames is None else frames
-        root, src_sensors, j_src = self.root[fr], self.src_sensors[fr], self.j_src[fr]
+        root, src_sensors = self.root[fr], self.src_sensors[fr]
         R = rotation_6d_to_matrix(q)
         g_rot, g_pos = forward_kinematics(R, root, self.offsets, CANONICAL_PARENTS)
         t = {"rec": (((q - q_start[fr]) ** 2) * rec_weight).mean(),
