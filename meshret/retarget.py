@@ -241,7 +241,7 @@ class Retargeter:
             raise InvalidValueError(f"refine: expected a number of steps >= 0, got {refine}")
         m30 = motion.resample(30.0)
         if self.task is None and not refine:  # Copy: no sensors needed (a new target costs no ray casting)
-            from .data.bank import hip_heights
+            from .bank import hip_heights
 
             bank, hips = None, hip_heights(torch.stack([source.rest_joints, target.rest_joints]))
         else:

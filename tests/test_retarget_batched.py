@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from meshret.config import load_recipe, to_plain
-from meshret.data.bank import CharacterBank
+from meshret.bank import CharacterBank
 from meshret.retarget import Retargeter
 from meshret.rotations import matrix_to_6d, rotation_6d_to_matrix
 
