@@ -35,7 +35,7 @@ def step_seconds(recipe_name: str, repeats: int, batch: int, warmup: int = 1, pl
     from meshret.task import MeshRetTask
     from meshret.training import make_datamodule
 
-    overrides = [f"data.batch_size={batch}", "data.window=30", "data.epoch_length=64"]
+    overrides = [f"data.batch_size={batch}", "data.window=30", f"data.epoch_length={batch * (repeats + warmup + 1)}"]
     recipe = to_plain(load_recipe(recipe_name, overrides))
     # every recipe on the same small procedural set (the shipped one's combines real folders)
     recipe["data"]["dataset"] = {"type": "procedural", "n_characters": 4, "variations": 1, "seed": 0}
