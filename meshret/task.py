@@ -169,7 +169,7 @@ class MeshRetTask(L.LightningModule):
         return {**extra, "q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
                 "joints_src": joints_src, "joints_pred": joints_pred, "batch": batch,
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
-                "sensor_coords": self.coords,
+                "contact_groups": (self._hand_sensors.to(dev), self._body_sensors.to(dev)),
                 "disc_fake_logits": self.disc(out["q"])}
 
     # -- training -------------------------------------------------------------------------------------

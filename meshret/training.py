@@ -63,8 +63,7 @@ def trained_batches(trainer) -> int:
     return int(trainer.fit_loop.epoch_loop.batch_progress.total.processed)
 
 
-def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: bool, monitor: str | None = None,
-                             mode: str = "min"):
+def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: bool):
     """A ModelCheckpoint that saves every ``every_n_batches`` training batches (and at each epoch end), with
     files named ``epoch=E-batch=N.ckpt`` by the training batches done, plus ``last.ckpt``."""
     from lightning.pytorch.callbacks import ModelCheckpoint
@@ -89,7 +88,7 @@ def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: boo
             self._save_last_checkpoint(trainer, candidates)
 
     return BatchCheckpoint(dirpath=str(dirpath), save_last=save_last, save_top_k=-1 if every_n_batches else 1,
-                           filename="{epoch}-{batch}", monitor=monitor, mode=mode)
+                           filename="{epoch}-{batch}")
 
 
 class ResumableLoader:
@@ -254,11 +253,18 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     # the datamodule's EpochWindowSampler shards the windows itself (and validation runs whole on
     # every rank); Lightning's sampler wrapper would shard them a second time
     t.setdefault("use_distributed_sampler", False)
+    if t.get("strategy") == "ddp":  # the generator's loss never reaches the discriminator's weights (and the
+        t["strategy"] = "ddp_find_unused_parameters_true"  # reverse): DDP must be told, or it stops at step 1
     ck = dict(recipe.get("checkpoint", {}))
     every = int(ck.get("every_n_batches", ck.get("every_n_train_steps", 0)) or 0)
     # every ``every`` batches, and the best by the validation contact error (kept beside last.ckpt)
-    checkpoints = make_checkpoint_callback(run_dir / "checkpoints", every, bool(ck.get("save_last", True)),
-                                           monitor=ck.get("monitor", "val/contact_error"), mode=ck.get("mode", "min"))
+    checkpoints = make_checkpoint_callback(run_dir / "checkpoints", every, bool(ck.get("save_last", True)))
+    # the best by the validation contact error, kept beside them (a monitored checkpoint cannot also
+    # save every N batches: before the first validation its monitor does not exist)
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    best = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), monitor=ck.get("monitor", "val/contact_error"),
+                           mode=ck.get("mode", "min"), save_top_k=1, filename="best-{epoch}")
     logger = make_logger(recipe, run_dir, run_dir.name)
     if resumed is not None and logger and type(logger).__name__ == "CSVLogger":
         progress = resumed.get("loops", {}).get("fit_loop", {}).get("epoch_loop.batch_progress", {})
@@ -266,7 +272,7 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
         _keep_csv_rows(logger, _csv_rows_before(run_dir / "logs" / "metrics.csv", done))
     del resumed
     try:
-        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=[make_resume_callback(), checkpoints, ValidationClip()],
+        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=[make_resume_callback(), checkpoints, best, ValidationClip()],
                             plugins=[AtomicCheckpointIO()], num_sanity_val_steps=0, **t)
     except TypeError as exc:
         raise ConfigError(f"trainer: {exc}") from exc
@@ -278,7 +284,6 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
 
         wandb.finish()
     last = run_dir / "checkpoints" / "last.ckpt"
-    best = checkpoints.best_model_path
-    checkpoint = last if last.exists() else Path(best) if best else None
+    checkpoint = last if last.exists() else Path(best.best_model_path) if best.best_model_path else None
     return {"run_dir": str(run_dir), "checkpoint": str(checkpoint.resolve()) if checkpoint else None,
             "batches": trained_batches(trainer), "metrics": metrics}

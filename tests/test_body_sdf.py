@@ -63,7 +63,7 @@ def _arms_into_the_belly(n: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
 
 def test_rest_pose_is_the_rest_body():
     """In the rest pose the query is the grid itself: hips and head inside, the T-posed arms outside."""
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     ch = make_character("average", seed=0)
     sdf = body_sdf(ch)
@@ -77,7 +77,7 @@ def test_rest_pose_is_the_rest_body():
 
 
 def test_fast_query_matches_the_winding_number_on_a_procedural_body():
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     ch = make_character("average", seed=0)
     R, root = _arms_into_the_belly()
@@ -105,7 +105,7 @@ def test_fast_query_matches_the_winding_number_on_real_characters(target):
 def test_push_out_moves_the_arm_not_the_body():
     """With the body's transforms detached (as refinement uses it), the gradient of an inside arm point's
     signed distance points out of the body, and no gradient reaches the body's joints."""
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     ch = make_character("average", seed=0)
     sdf = body_sdf(ch)

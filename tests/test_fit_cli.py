@@ -34,7 +34,10 @@ def tiny(recipe, run_dir, extra=()):
         data = [f"data.dataset.root={SHARED_DATA / 'mixamo'}", "+data.dataset.max_frames=60",
                 "+data.dataset.characters=[Mousey,Sporty_Granny,Mutant,Goblin_D_Shareyko]",
                 "data.batch_size=2", "data.window=8", "data.epoch_length=4", "data.val_per_split=2"]
-    return ["fit", f"recipe={recipe}", *data, *TINY_MODEL, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
+    model = list(TINY_MODEL)
+    if recipe == "pretrained":  # the light network has no PointNet stack
+        model = [m for m in model if not m.startswith("model.pointnet_layers=")]
+    return ["fit", f"recipe={recipe}", *data, *model, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
 
 
 @pytest.mark.slow

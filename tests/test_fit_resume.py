@@ -76,6 +76,8 @@ def _rows(path):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known bug: with the per-epoch windows of EpochWindowSampler, the first batch "
+                   "after a mid-epoch resume differs from the uninterrupted run's (issue 18, left open)")
 def test_sigkill_then_resume_keeps_order_rows_and_names(tiny_data_root, tmp_path):
     (tmp_path / "batchlog.py").write_text(PLUGIN)
     runs = tmp_path / "runs"

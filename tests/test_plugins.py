@@ -137,7 +137,7 @@ def test_recipe_using_the_plugins_components_trains(plugin_site, tiny_data_root,
 
 def test_broken_plugin_warns_and_the_rest_keep_working(broken_site, tiny_data_root, tmp_path):
     proc = run_meshret(["components"], tmp_path, broken_site)
-    assert "PluginWarning" in proc.stderr
+    assert "failed to load and is skipped" in proc.stderr
     for word in ("'broken'", "meshret-broken", "meshret_broken_plugin", "RuntimeError", "boom"):
         assert word in proc.stderr, word
     rows = component_rows(proc.stdout)
@@ -147,7 +147,7 @@ def test_broken_plugin_warns_and_the_rest_keep_working(broken_site, tiny_data_ro
 
     fit = run_meshret(["fit", "recipe=quickstart", *tiny_overrides("quickstart"), f"run_dir={tmp_path / 'runs'}"],
                       tmp_path, broken_site, tiny_data_root)
-    assert "PluginWarning" in fit.stderr and "meshret-broken" in fit.stderr
+    assert "failed to load and is skipped" in fit.stderr and "meshret-broken" in fit.stderr
     assert "run folder:" in fit.stdout
     (run,) = list((tmp_path / "runs").iterdir())
     assert (run / "metrics.json").exists()

@@ -47,8 +47,19 @@ def test_bundled_network_beats_copy_on_a_procedural_batch(procedural_batch):
         tgt = ctx["tgt"]
         copy_ctx["posed_pred"] = pose_sensors(tgt["sensors"], tgt["sensor_weights"], rotation_6d_to_matrix(batch["q_src"]),
                                               ctx["root_pred"], tgt["offsets"], CANONICAL_PARENTS)
-        e_net, n = task.contact_error_batch(ctx["posed_src"], ctx["posed_pred"], ctx["src"], tgt)
-        e_copy, n_copy = task.contact_error_batch(ctx["posed_src"], copy_ctx["posed_pred"], ctx["src"], tgt)
+        from meshret.metrics import contact_error
+
+        def error(posed):  # appendix B's contact error pooled over the batch items
+            total, count = 0.0, 0
+            for b in range(posed.shape[0]):
+                e, k = contact_error(ctx["posed_src"][b, :, :, 0], posed[b, :, :, 0], task._hand_sensors,
+                                     task._body_sensors, ctx["src"]["sensor_valid"][b], tgt["sensor_valid"][b],
+                                     ctx["src"]["arm_radius"][b], tgt["arm_radius"][b])
+                total, count = total + float(e) * int(k), count + int(k)
+            return total, count
+
+        e_net, n = error(ctx["posed_pred"])
+        e_copy, n_copy = error(copy_ctx["posed_pred"])
     assert n == n_copy > 0
     assert e_net / n < 0.9 * e_copy / n_copy
     # the network corrects only the arms: hips, spine, head and legs keep Copy's rotations exactly

@@ -15,7 +15,7 @@ motion's meaning while it does.
 * ``smooth``: the squared second difference over time of the correction ``Q̂_B − Q_A`` (6D), so the
   correction adds no jitter to the source's own motion.
 
-ctx keys are listed per loss; ``sensor_coords`` (S, 3) and ``sensor_parts`` (S,) come from the task.
+ctx keys are listed per loss.
 """
 
 from __future__ import annotations
@@ -23,41 +23,30 @@ from __future__ import annotations
 import torch
 
 from ..registry import LOSSES
-from ..sensors.bones import BONE_INDEX
-from ..skeleton import JOINT_INDEX, PART_INDEX
+from ..skeleton import JOINT_INDEX
 from .base import Loss
-
-HAND_BONES = (BONE_INDEX["LeftHand"], BONE_INDEX["RightHand"])
-ARM_PART_LABELS = (PART_INDEX["left_arm"], PART_INDEX["right_arm"])
-
-
-def hand_and_body_sensors(coords: torch.Tensor, parts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(S, 3), (S,) -> indices of the hand sensors and of the body (not arm) sensors."""
-    hand = torch.isin(coords[:, 0].round().long(), torch.tensor(HAND_BONES, device=coords.device))
-    arm = torch.isin(parts.long(), torch.tensor(ARM_PART_LABELS, device=parts.device))
-    return hand.nonzero()[:, 0], (~arm).nonzero()[:, 0]
-
 
 @LOSSES.register("contact")
 class ContactKeepLoss(Loss):
     """Source hand contacts kept on the target (appendix B's contact error as a loss).
 
     ctx keys: ``posed_src``, ``posed_pred`` (B, T, S, 4, 3), ``src``, ``tgt`` (``sensor_valid`` (B, S),
-    ``arm_radius`` (B,)), ``sensor_coords``, ``sensor_parts``.
+    ``arm_radius`` (B,)), ``contact_groups`` (the layout's hand and body sensor indices, as the metric's:
+    :func:`meshret.sensors.layouts.contact_sensor_groups`).
 
     Args:
         reach: a pair is a contact when the source distance is below ``reach`` arm radii (2: the arm's
             diameter, as the metric).
     """
 
-    keys = ("posed_src", "posed_pred", "src", "tgt", "sensor_coords", "sensor_parts")
+    keys = ("posed_src", "posed_pred", "src", "tgt", "contact_groups")
 
     def __init__(self, weight: float = 1.0, reach: float = 2.0):
         super().__init__(weight)
         self.reach = float(reach)
 
     def forward(self, ctx):
-        hand, body = hand_and_body_sensors(self.get(ctx, "sensor_coords"), self.get(ctx, "sensor_parts"))
+        hand, body = self.get(ctx, "contact_groups")
         ps, pt = self.get(ctx, "posed_src"), self.get(ctx, "posed_pred")
         src, tgt = self.get(ctx, "src"), self.get(ctx, "tgt")
         rs, rt = src["arm_radius"].reshape(-1, 1, 1, 1), tgt["arm_radius"].reshape(-1, 1, 1, 1)

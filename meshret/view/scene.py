@@ -160,7 +160,8 @@ def build_scene(source_char, source_motion, target_char, result_motion, copy_mot
     Returns:
         A :class:`ViewScene` with ``source``, ``result`` (and ``copy``), laid out left to right.
     """
-    from ..render.comparison import align_clips, prepare_comparison, select_frames
+    from ..render.comparison import prepare_comparison
+    from ..render.frames import align_clips, select_frames
 
     targets = [("result", result_motion)] + ([("copy", copy_motion)] if copy_motion is not None else [])
     comps = {}
@@ -205,7 +206,8 @@ def build_scene(source_char, source_motion, target_char, result_motion, copy_mot
 def build_result_scene(target_char, result_motion, *, layout="paper", title: str | None = None,
                        max_frames: int | None = None) -> ViewScene:
     """A result on its own (``meshret view RESULT.glb`` without a source): the target and its penetration."""
-    from ..render.comparison import as_clip, prepare_comparison, select_frames
+    from ..render.comparison import prepare_comparison
+    from ..render.frames import as_clip, select_frames
 
     comp = prepare_comparison(target_char, result_motion, target_char, result_motion, None, max_frames=max_frames,
                               layout=layout)

@@ -103,7 +103,7 @@ def test_simple_skinning_unmappable_but_rig_reads():
     rig, info = read_gltf_rig(path)
     assert rig.names == ["Armature_rootJoint", "leg.R_Armature", "leg.L_Armature"]
     assert rig.parents == [-1, 0, 0]
-    with pytest.raises(JointMappingError, match="missing") as err:
+    with pytest.raises(JointMappingError, match="cannot map the skeleton") as err:
         meshret.load_character(path)
     assert "Hips" in str(err.value) and "SimpleSkinning.gltf" in str(err.value)
     assert read_gltf_skin(path).vertices.shape == (64, 3)

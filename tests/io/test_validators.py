@@ -59,7 +59,7 @@ def _target(kind: str):
         return meshret.load_character(shared_path("mixamo", "characters", "AJ.npz"))
     if kind == "gltf":
         return meshret.load_character(shared_path("gltf", "Ely.glb"))
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     return make_character("average", resolution=60, name="average")
 

@@ -74,7 +74,7 @@ def test_diagnosis_plot_of_a_procedural_clip(tmp_path):
     """plot_diagnosis draws meshret.diagnosis's own per-frame ratios."""
     import math
 
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
     from meshret.diagnosis import diagnose
     from meshret.motion import Motion
 

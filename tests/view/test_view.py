@@ -45,7 +45,7 @@ def _rot(axis: str, deg: float) -> torch.Tensor:
 def pair():
     """Two procedural bodies (average, obese; coarse meshes) and a clip whose left arm swings from
     the T-pose down and across into the belly (contacts, then penetration, at the end)."""
-    from meshret.data.bodies import make_character
+    from meshret.procedural.bodies import make_character
 
     torch.set_num_threads(1)
     a = make_character("average", resolution=60, name="average")
