@@ -8,7 +8,6 @@ The browser test is skipped where Chromium is absent, except in CI (``MESHRET_CI
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import socket
@@ -30,15 +29,7 @@ except ImportError:
 from meshret.motion import Motion  # noqa: E402
 
 T = 12
-LEFT_ARM = 15  # canonical LeftArm
-
-
-def _rot(axis: str, deg: float) -> torch.Tensor:
-    a = math.radians(deg)
-    c, s = math.cos(a), math.sin(a)
-    if axis == "y":
-        return torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+from tests.render.test_render import LEFT_ARM, _rot  # noqa: E402  (the render tests' posing helpers)
 
 
 @pytest.fixture(scope="module")
