@@ -24,35 +24,19 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("MESHRET_SHARED_DATA", ROOT.parent / "shared" / "data"))
-TORSO = ("Hips", "Spine", "Spine1", "Spine2")
-
-
-def hand_direction_cosine(joints_src: torch.Tensor, joints_out: torch.Tensor) -> float:
-    """Mean cosine of the hand-to-head and hand-to-other-hand directions, (T, 22, 3) each."""
-    from meshret.skeleton import JOINT_INDEX as J
-
-    def vecs(p):
-        lh, rh, head = p[:, J["LeftHand"]], p[:, J["RightHand"]], p[:, J["Head"]]
-        return torch.stack([head - lh, head - rh, rh - lh], 1)
-
-    a, b = vecs(joints_src), vecs(joints_out)
-    cos = (a * b).sum(-1) / (a.norm(dim=-1) * b.norm(dim=-1)).clamp(min=1e-6)
-    return float(cos.mean())
 
 
 def torso_deviation(character, motion, copy) -> float:
     """Largest angle (degrees) over frames and torso joints between the output's and Copy's global rotations."""
     from meshret.kinematics import forward_kinematics
+    from meshret.metrics.posture import torso_deviation as per_frame
     from meshret.rotations import rotation_6d_to_matrix
-    from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+    from meshret.skeleton import CANONICAL_PARENTS
 
     off = character.skeleton.offsets
     ga, _ = forward_kinematics(rotation_6d_to_matrix(motion.rotations), motion.root, off, CANONICAL_PARENTS)
     gb, _ = forward_kinematics(rotation_6d_to_matrix(copy.rotations), copy.root, off, CANONICAL_PARENTS)
-    idx = [JOINT_INDEX[j] for j in TORSO]
-    rel = ga[:, idx].transpose(-1, -2) @ gb[:, idx]
-    cos = ((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)
-    return float(torch.rad2deg(torch.acos(cos)).max())
+    return float(per_frame(ga, gb).max())
 
 
 def main(argv=None) -> int:
@@ -63,6 +47,8 @@ def main(argv=None) -> int:
     p.add_argument("--performers", nargs="+", default=["Mousey", "Sporty_Granny"])
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--max-frames", type=int, default=0, help="cut clips (30 fps frames; 0: whole clips)")
+    p.add_argument("--place-arms", action="store_true",
+                   help="also the row model+place: the network's output through meshret.nets.arm_placement")
     p.add_argument("--json", help="write the rows here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -71,7 +57,9 @@ def main(argv=None) -> int:
         print(f"needs {mix}", file=sys.stderr)
         return 2
     import meshret
-    from meshret.evaluate import MetricGeometry, _pose
+    from meshret.evaluate import MetricGeometry, pose as _pose
+    from meshret.metrics.jitter import jitter
+    from meshret.metrics.posture import hand_direction_cosine
     from meshret.io.rest_align import align_to_character
     from meshret.metrics import kept_contact_share
     from meshret.retarget import Retargeter
@@ -100,13 +88,15 @@ def main(argv=None) -> int:
             for tname in args.targets:
                 tgt = character(tname)
                 out = {}
-                t0 = time.perf_counter()
                 out["Copy"] = copy.retarget(m, src, tgt)
                 t1 = time.perf_counter()
                 out["model"] = model.retarget(m, src, tgt)
                 t2 = time.perf_counter()
-                row = {"performer": perf, "clip": clip, "target": tname, "frames": m.num_frames,
-                       "model_s": t2 - t1}
+                seconds = {"model": t2 - t1}
+                if args.place_arms:
+                    out["model+place"] = model.retarget(m, src, tgt, place_arms=True)
+                    seconds["model+place"] = time.perf_counter() - t2
+                row = {"performer": perf, "clip": clip, "target": tname, "frames": m.num_frames, "seconds": seconds}
                 for name, motion in out.items():
                     posed = _pose(tgt, motion, geometry, 2)
                     from meshret.metrics import contact_error
@@ -118,28 +108,34 @@ def main(argv=None) -> int:
                                               geometry.body_sensors, src_posed.valid, posed.valid,
                                               float(src.arm_radius), float(tgt.arm_radius))
                     row[name] = {"penetration": 100 * float(posed.penetration.mean()), "contact_error": float(err),
-                                 "kept": float(kept), "jitter": posed.jitter_sum / max(posed.jitter_n, 1),
-                                 "hand_cos": hand_direction_cosine(src_posed.joints, posed.joints),
+                                 "kept": float(kept), "jitter": float(jitter(posed.joints, float(tgt.height))),
+                                 "hand_cos": float(hand_direction_cosine(src_posed.joints, posed.joints)),
                                  "torso_deg": torso_deviation(tgt, motion, out["Copy"])}
-                c, o = row["Copy"], row["model"]
-                checks = {"penetration": o["penetration"] <= 0.75 * c["penetration"],
-                          "contact_error": o["contact_error"] <= 0.7 * c["contact_error"],
-                          "kept": o["kept"] >= c["kept"], "jitter": o["jitter"] <= 1.05 * c["jitter"],
-                          "hand_cos": o["hand_cos"] >= c["hand_cos"] - 0.01, "torso": o["torso_deg"] <= 10.0}
-                row["pass"] = checks
+                c = row["Copy"]
+                row["pass"] = {}
+                for name in seconds:
+                    o = row[name]
+                    checks = {"penetration": o["penetration"] <= 0.75 * c["penetration"],
+                              "contact_error": o["contact_error"] <= 0.7 * c["contact_error"],
+                              "kept": o["kept"] >= c["kept"], "jitter": o["jitter"] <= 1.05 * c["jitter"],
+                              "hand_cos": o["hand_cos"] >= c["hand_cos"] - 0.01, "torso": o["torso_deg"] <= 10.0}
+                    row["pass"][name] = checks
+                    print(f"{perf:>13} {clip:>14} -> {tname:<18} {name:<11} pen {c['penetration']:5.1f} -> "
+                          f"{o['penetration']:5.1f} % ({o['penetration'] / max(c['penetration'], 1e-9):.2f}x)  cerr "
+                          f"{c['contact_error']:.3f} -> {o['contact_error']:.3f} "
+                          f"({o['contact_error'] / max(c['contact_error'], 1e-9):.2f}x)  kept {c['kept']:.2f} -> "
+                          f"{o['kept']:.2f}  jit {o['jitter'] / max(c['jitter'], 1e-9):.2f}x  cos {c['hand_cos']:.3f} -> "
+                          f"{o['hand_cos']:.3f}  torso {o['torso_deg']:.1f} deg  {m.num_frames / seconds[name]:.0f} fr/s  "
+                          f"{'PASS' if all(checks.values()) else 'fail: ' + ','.join(k for k, v in checks.items() if not v)}",
+                          flush=True)
                 rows.append(row)
-                print(f"{perf:>13} {clip:>14} -> {tname:<18} pen {c['penetration']:5.1f} -> {o['penetration']:5.1f} %"
-                      f" ({o['penetration'] / max(c['penetration'], 1e-9):.2f}x)  cerr {c['contact_error']:.3f} -> "
-                      f"{o['contact_error']:.3f} ({o['contact_error'] / max(c['contact_error'], 1e-9):.2f}x)  kept "
-                      f"{c['kept']:.2f} -> {o['kept']:.2f}  jit {o['jitter'] / max(c['jitter'], 1e-9):.2f}x  cos "
-                      f"{c['hand_cos']:.3f} -> {o['hand_cos']:.3f}  torso {o['torso_deg']:.1f} deg  "
-                      f"{m.num_frames / row['model_s']:.0f} fr/s  {'PASS' if all(checks.values()) else 'fail: ' + ','.join(k for k, v in checks.items() if not v)}",
-                      flush=True)
-    if rows:
-        med = lambda key, r: sorted(x["model"][key] / max(x["Copy"][key], 1e-9) for x in rows)[len(rows) // 2]  # noqa: E731
-        print(f"median ratios model/Copy: penetration {med('penetration', rows):.2f}x, contact error "
-              f"{med('contact_error', rows):.2f}x, jitter {med('jitter', rows):.2f}x; pairs passing all: "
-              f"{sum(all(r['pass'].values()) for r in rows)}/{len(rows)}")
+    for name in (["model", "model+place"] if args.place_arms else ["model"]):
+        if not rows:
+            break
+        med = lambda key: sorted(x[name][key] / max(x["Copy"][key], 1e-9) for x in rows)[len(rows) // 2]  # noqa: E731
+        print(f"{name}: median ratios to Copy: penetration {med('penetration'):.2f}x, contact error "
+              f"{med('contact_error'):.2f}x, jitter {med('jitter'):.2f}x; pairs passing all: "
+              f"{sum(all(r['pass'][name].values()) for r in rows)}/{len(rows)}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -230,17 +230,20 @@ class Retargeter:
         return torch.cat(parts)
 
     def retarget(self, motion: Motion, source, target, refine: int = 0, refine_options: dict | None = None,
-                 progress: bool = True) -> Motion:
+                 progress: bool = True, place_arms: bool | dict = False) -> Motion:
         """The motion of ``source`` (a Character) retargeted onto ``target``, at the clip's own fps.
 
         ``progress``: refinement reports its steps (a bar on a terminal, a line every few seconds off one).
+        ``place_arms``: True (or a dict of :class:`~meshret.nets.arm_placement.PlacementOptions`) puts the
+        network's (or Copy's) arms on the source's hand contacts and out of the body
+        (:mod:`meshret.nets.arm_placement`) before any refinement.
         """
         if refine < 0:
             from .errors import InvalidValueError
 
             raise InvalidValueError(f"refine: expected a number of steps >= 0, got {refine}")
         m30 = motion.resample(30.0)
-        if self.task is None and not refine:  # Copy: no sensors needed (a new target costs no ray casting)
+        if self.task is None and not refine and not place_arms:  # Copy: no sensors needed (no ray casting)
             from .bank import hip_heights
 
             bank, hips = None, hip_heights(torch.stack([source.rest_joints, target.rest_joints]))
@@ -252,6 +255,8 @@ class Retargeter:
             q = self._network(m30.rotations, m30.root, bank)
         else:
             q = m30.rotations.clone()
+        if place_arms:
+            q = self._place_arms(m30, q, root, bank, source, target, {} if place_arms is True else dict(place_arms))
         if refine:
             from .refine import refine_motion
 
@@ -259,6 +264,30 @@ class Retargeter:
                                     progress=progress, **(refine_options or {}))
         out = Motion(root, q, 30.0, list(motion.joint_names), name=f"{motion.name}_on_{target.name}")
         return out.resample(motion.fps, num_frames=motion.num_frames)  # the input's frame count, exactly
+
+
+    @torch.no_grad()
+    def _place_arms(self, m30: Motion, q, root, bank: CharacterBank, source, target, options: dict) -> torch.Tensor:
+        """(T, 22, 6) ``q`` with the arms placed (:func:`meshret.nets.arm_placement.place_arms`)."""
+        from .body_sdf import body_sdf
+        from .errors import ConfigError
+        from .nets.arm_placement import PlacementOptions, place_arms
+        from .registry import SENSOR_LAYOUTS
+        from .sensors import pose_sensors
+        from .sensors.samples import stack_samples
+        from .skeleton import CANONICAL_PARENTS
+
+        try:
+            opts = PlacementOptions(**options)
+        except TypeError as exc:
+            raise ConfigError(f"place_arms: {exc}") from exc
+        layout = self.layout if not isinstance(self.layout, str) else SENSOR_LAYOUTS.build(self.layout)
+        src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(m30.rotations[None]),
+                                 m30.root[None], src["offsets"], CANONICAL_PARENTS)
+        smp = stack_samples([target], n_arm=256, n_body=896, seed=0)
+        return place_arms(q[None], root[None], src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm),
+                          opts, sdf=body_sdf(target))[0]
 
 
 def write_motion(path, motion: Motion, character) -> Path:

@@ -22,6 +22,9 @@ def add_arguments(p) -> None:
                    help=f"test-time optimisation steps (--refine alone: {DEFAULT_REFINE_STEPS}; default 0 with a "
                         f"checkpoint, {DEFAULT_REFINE_STEPS} with --ckpt none); it cleans the source's "
                         "interpenetration and pushes the arms out of the target's body (meshret.refine)")
+    p.add_argument("--place-arms", action="store_true",
+                   help="put the hands on the source's contacts and the arms out of the target's body after the "
+                        "network (an analytic stage, meshret.nets.arm_placement; about 0.1 s per 30 frames)")
     p.add_argument("--joint-map", "--mapping", dest="mapping", metavar="FILE",
                    help="joint mapping file for the motion's rig (JSON/YAML {their_name: canonical_name})")
     p.add_argument("--animation", help="animation name or index (glTF/FBX motions)")
@@ -49,7 +52,9 @@ def run(args) -> int:
     print(f"loaded {motion.name} ({motion.num_frames} frames at {motion.fps:g} fps), {source.name} -> {target.name} "
           f"in {time.time() - t0:.1f} s; retargeting with {how}" + (f" + {refine} refinement steps" if refine else ""),
           flush=True)
-    out = retargeter.retarget(motion, source, target, refine=refine, progress=True)
+    if args.place_arms:
+        how += " + arm placement"
+    out = retargeter.retarget(motion, source, target, refine=refine, progress=True, place_arms=args.place_arms)
     for o in outs:
         write_motion(o, out, target)
         print(f"wrote {o} ({out.num_frames} frames at {out.fps:g} fps on {target.name})", flush=True)

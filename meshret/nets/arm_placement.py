@@ -1,0 +1,377 @@
+"""Arm placement: the network's output stage that puts the hands on the contacts and the arms out of the body.
+
+The light network (:mod:`meshret.nets.light`) predicts a smooth residual on the arm joints; trained on
+this CPU for two hours it keeps the arms near Copy (held-out penetration 0.95× Copy, contact error
+1.46×, issue 14). Where a hand must go and where an arm must not be are geometry, not a pattern to
+learn from a few hundred clips: this stage computes both from the characters' sensors and surface
+samples, per frame, and moves the arms there with an analytic two-bone solve. It has no weights; its
+inputs are the network's pose, so a checkpoint trained without it still loads, and it is differentiable
+(a loss can train the network through it).
+
+Per frame and side (left, right), on the target posed with the network's rotations:
+
+1. **Contact transfer** (the DMI field's idea for the near pairs). A hand sensor ``k`` within
+   ``reach`` arm radii of a body sensor ``l`` on the source has the offset ``o = F_l^A (p_k − p_l)`` in
+   ``l``'s tangent frame ``F = [n; t; b]``, its normal part clipped at 0 (a source hand sunk into its
+   own body is put on the surface). On the target it should sit at ``p̂ = q_l + (F_l^B)ᵀ o · R_B / R_A``
+   (the same place on the same semantic sensor, scaled by the arm radii as the Contact Error is).
+   The hand's displacement is the weighted mean of ``p̂ − p_k`` over the pairs, weights
+   ``w = clamp(reach − a, 0, 1)`` with ``a = ‖p_k − p_l‖ / R_A`` (1 for every pair the metric counts as a
+   contact, fading to 0 one radius beyond), and the hand moves by that times ``α = max w``.
+2. **Push-out.** Arm surface samples (:mod:`meshret.sensors.samples`) behind the tangent plane of
+   their nearest body sample (within ``4 R_B``) are pushed along its normal to ``margin`` cm outside.
+   The upper arm's pushes move the elbow (divided by the sample's fraction along the bone), the
+   forearm's and the hand's move the wrist (not while the hand holds a contact: ``1 − α``). Each
+   segment's displacement is the push-weighted mean of its samples' pushes (the deepest dominate).
+3. **Two-bone solve.** The wrist goes to ``W + Δ_W`` (bone lengths kept; out of reach it stops at the
+   reach), the elbow turns about the shoulder–wrist axis towards ``E + Δ_E``; the upper arm's and the
+   forearm's global rotations change by the rotation that takes their (bone, hinge) frames to the new
+   ones, and the hand keeps its global orientation. Shoulders (clavicles), spine and legs are untouched.
+
+The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds no jitter,
+and the stage runs ``passes`` times (each pass re-poses the arms it moved).
+
+Shapes: see :func:`place_arms`. Units: cm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from ..kinematics import forward_kinematics
+from ..rotations import matrix_to_6d, rotation_6d_to_matrix
+from ..sensors import pose_sensors
+from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX
+
+SIDES = ("Left", "Right")
+#: an upper-arm sample nearer the shoulder than this fraction of the bone moves the elbow as if it were here
+MIN_FRACTION = 0.6
+
+
+@dataclass
+class PlacementOptions:
+    """Settings of :func:`place_arms` (the recipe's ``placement:`` node)."""
+
+    reach: float = 3.0  #: arm radii: source pairs nearer than this pull the hand (weight 1 up to reach − 1)
+    margin: float = 0.5  #: cm the pushed arm samples keep outside the body
+    push_reach: float = 4.0  #: arm radii: an arm sample this far from every body sample is outside
+    sigma: float = 3.0  #: frames, the temporal Gaussian on the displacements (0: none)
+    passes: int = 2  #: solve, re-pose, solve
+    contact: bool = True
+    push: bool = True
+    contact_margin: float = 0.0  #: arm radii: the transferred hand offsets' normal part is at least this
+    contact_push: float = 1.0  #: share of the wrist's push-out kept while the hand holds a contact
+    contact_passes: int = 2  #: the first passes place the hands on the contacts; the rest only push out
+    max_push: float = 0.5  #: arm radii: the most a pass's push-out moves an elbow or a wrist
+
+
+def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    """(..., 3) bone direction and hinge -> (..., 3, 3) orthonormal columns ``[x, h⊥, x × h⊥]``."""
+    x = F.normalize(x, dim=-1)
+    h = F.normalize(h - (h * x).sum(-1, keepdim=True) * x, dim=-1)
+    return torch.stack([x, h, torch.linalg.cross(x, h, dim=-1)], -1)
+
+
+def _swing(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(..., 3) unit vectors -> (..., 3, 3) the smallest rotation taking ``a`` to ``b`` (Rodrigues)."""
+    v = torch.linalg.cross(a, b, dim=-1)
+    c = (a * b).sum(-1, keepdim=True)[..., None].clamp(min=-0.999)
+    zero = torch.zeros_like(v[..., 0])
+    K = torch.stack([torch.stack([zero, -v[..., 2], v[..., 1]], -1),
+                     torch.stack([v[..., 2], zero, -v[..., 0]], -1),
+                     torch.stack([-v[..., 1], v[..., 0], zero], -1)], -2)
+    eye = torch.eye(3, dtype=a.dtype, device=a.device).expand_as(K)
+    return eye + K + K @ K / (1.0 + c)
+
+
+def two_bone(S, E, W, W_goal, E_hint):
+    """New elbow and wrist positions for a wrist goal, the elbow turned towards a hint.
+
+    Args:
+        S, E, W: (..., 3) shoulder (upper-arm joint), elbow and wrist positions, cm.
+        W_goal: (..., 3) where the wrist should go; E_hint: (..., 3) where the elbow would like to be.
+
+    Returns:
+        ``(E_new, W_new)`` (..., 3): bone lengths ``|E − S|`` and ``|W − E|`` kept; ``W_new`` is the goal,
+        or the nearest reachable point on the shoulder–goal line.
+    """
+    a = (E - S).norm(dim=-1, keepdim=True)
+    b = (W - E).norm(dim=-1, keepdim=True)
+    dv = W_goal - S
+    d = dv.norm(dim=-1, keepdim=True).clamp((a - b).abs() + 1e-3, a + b - 1e-3)
+    u = F.normalize(dv, dim=-1)
+    pole = E_hint - S
+    v = pole - (pole * u).sum(-1, keepdim=True) * u
+    fallback = E - S - ((E - S) * u).sum(-1, keepdim=True) * u  # the current swivel
+    v = torch.where(v.norm(dim=-1, keepdim=True) > 1e-4, v, fallback)
+    v = F.normalize(v + 1e-6, dim=-1)
+    cos_a = ((a * a + d * d - b * b) / (2 * a * d)).clamp(-1.0, 1.0)
+    E_new = S + a * (cos_a * u + torch.sqrt((1 - cos_a ** 2).clamp(min=0.0)) * v)
+    return E_new, S + d * u
+
+
+def _bone_rotation(x_old, x_new, h_old, h_new):
+    """The global rotation change of a bone: (bone, hinge) frame to frame; a plain swing where the arm
+    is too straight for its hinge to be defined."""
+    R_frame = _frame(x_new, h_new) @ _frame(x_old, h_old).transpose(-1, -2)
+    R_swing = _swing(F.normalize(x_old, dim=-1), F.normalize(x_new, dim=-1))
+    ok = (h_old.norm(dim=-1) > 1e-2 * x_old.norm(dim=-1) ** 2) & (h_new.norm(dim=-1) > 1e-2 * x_new.norm(dim=-1) ** 2)
+    return torch.where(ok[..., None, None], R_frame, R_swing)
+
+
+def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint):
+    """Local rotations with both arms solved (see :func:`two_bone`).
+
+    Args:
+        R_local: (B, T, 22, 3, 3) local rotations; g_rot, g_pos: their global rotations and positions.
+        wrist_goal, elbow_hint: (B, T, 2, 3) per side (left, right), cm.
+
+    Returns:
+        (B, T, 22, 3, 3) local rotations; only the upper arms, forearms and hands change (the hands keep
+        their global orientation).
+    """
+    out = R_local.clone()
+    for i, side in enumerate(SIDES):
+        jS, jA, jF, jH = (JOINT_INDEX[f"{side}{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand"))
+        S, E, W = g_pos[:, :, jA], g_pos[:, :, jF], g_pos[:, :, jH]
+        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i])
+        h_old = torch.linalg.cross(E - S, W - E, dim=-1)
+        h_new = torch.linalg.cross(E2 - S, W2 - E2, dim=-1)
+        G_arm = _bone_rotation(E - S, E2 - S, h_old, h_new) @ g_rot[:, :, jA]
+        G_fore = _bone_rotation(W - E, W2 - E2, h_old, h_new) @ g_rot[:, :, jF]
+        # an arm asked to stay stays exactly (a straight arm would otherwise bend by the reach clamp)
+        still = (((wrist_goal[:, :, i] - W).norm(dim=-1) < 1e-4) & ((elbow_hint[:, :, i] - E).norm(dim=-1) < 1e-4))
+        still = still[..., None, None]
+        out[:, :, jA] = torch.where(still, R_local[:, :, jA], g_rot[:, :, jS].transpose(-1, -2) @ G_arm)
+        out[:, :, jF] = torch.where(still, R_local[:, :, jF], G_arm.transpose(-1, -2) @ G_fore)
+        out[:, :, jH] = torch.where(still, R_local[:, :, jH], G_fore.transpose(-1, -2) @ g_rot[:, :, jH])
+    return out
+
+
+def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """(B, T, ...) -> the same, low-passed over T with a Gaussian of ``sigma`` frames (edges replicated)."""
+    if sigma <= 0 or x.shape[1] < 3:
+        return x
+    r = max(1, int(3 * sigma))
+    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype, device=x.device) / sigma) ** 2)
+    k = (k / k.sum()).reshape(1, 1, -1)
+    B, T = x.shape[:2]
+    flat = x.reshape(B, T, -1).transpose(1, 2).reshape(-1, 1, T)
+    y = F.conv1d(F.pad(flat, (r, r), mode="replicate"), k)
+    return y.reshape(B, -1, T).transpose(1, 2).reshape(x.shape)
+
+
+def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, reach: float,
+                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0):
+    """Where each hand should move to hold the source's contacts (step 1 of the module).
+
+    Args:
+        posed_src, posed_tgt: (B, T, S, 4, 3) posed sensors on the source and on the target.
+        hands: (K,) hand sensor indices of one side; body: (L,) body sensor indices.
+        radius_src, radius_tgt: (B,) arm radii, cm. valid_src, valid_tgt: (B, S) bool or None.
+
+    Returns:
+        ``(delta, alpha)``: (B, T, 3) the hand's displacement (cm) and (B, T) its contact strength in [0, 1].
+    """
+    rs, rt = radius_src.reshape(-1, 1, 1, 1), radius_tgt.reshape(-1, 1, 1, 1)
+    pk, pl = posed_src[:, :, hands, 0], posed_src[:, :, body, 0]  # (B, T, K, 3), (B, T, L, 3)
+    a = torch.cdist(pk, pl) / rs  # (B, T, K, L)
+    w = (reach - a).clamp(0.0, 1.0)
+    if valid_src is not None:
+        ok = (valid_src[:, hands, None] & valid_src[:, None, body]).to(w.dtype)
+        w = w * ok[:, None]
+    if valid_tgt is not None:
+        ok = (valid_tgt[:, hands, None] & valid_tgt[:, None, body]).to(w.dtype)
+        w = w * ok[:, None]
+    w = w * (hands[:, None] != body[None, :]).to(w.dtype)
+    Fa = posed_src[:, :, body, 1:]  # (B, T, L, 3, 3) rows [n; t; b]
+    Fb = posed_tgt[:, :, body, 1:]
+    o = torch.einsum("btlij,btklj->btkli", Fa, pk[:, :, :, None] - pl[:, :, None])  # (B, T, K, L, 3)
+    o = torch.cat([o[..., :1].clamp(min=0.0), o[..., 1:]], -1) * (rt / rs)[..., None]
+    if normal_margin:
+        o = torch.cat([o[..., :1].clamp(min=normal_margin * rt[..., None]), o[..., 1:]], -1)
+    goal = posed_tgt[:, :, None, body, 0] + torch.einsum("btlij,btkli->btklj", Fb, o)
+    disp = goal - posed_tgt[:, :, hands, None, 0]  # (B, T, K, L, 3)
+    wsum = w.sum((-1, -2))
+    delta = (w[..., None] * disp).sum((2, 3)) / wsum.clamp(min=1e-6)[..., None]
+    alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
+    return delta, alpha
+
+
+def push_displacement(arm_pts, arm_seg, arm_frac, body_pts, body_nrm, radius_tgt, margin: float, reach: float):
+    """Elbow and wrist displacements that take the arm samples out of the body (step 2 of the module).
+
+    Args:
+        arm_pts: (B, T, P, 3) posed arm samples; arm_seg: (P,) 0 upper arm, 1 forearm or hand, per side
+            (2 × side + segment, 0..3); arm_frac: (P,) fraction along the upper arm (upper-arm samples).
+        body_pts, body_nrm: (B, T, Q, 3) posed body samples and their outward normals.
+        radius_tgt: (B,) cm.
+
+    Returns:
+        ``(elbow, wrist)``: (B, T, 2, 3) displacements per side, cm.
+    """
+    B, T = arm_pts.shape[:2]
+    d = torch.cdist(arm_pts, body_pts)  # (B, T, P, Q)
+    dmin, idx = d.min(-1)
+    gi = idx[..., None].expand(*idx.shape, 3)
+    p, n = torch.gather(body_pts, 2, gi), torch.gather(body_nrm, 2, gi)
+    s = ((arm_pts - p) * n).sum(-1)
+    near = dmin < reach * radius_tgt.reshape(-1, 1, 1)
+    depth = torch.where(near, (margin - s).clamp(min=0.0), torch.zeros_like(s))  # (B, T, P)
+    return segment_displacements(depth, n, arm_seg, arm_frac)
+
+
+def sdf_pushes(arm_pts, sdf, A_R, A_t, margin: float):
+    """Per-sample push-outs from a body signed-distance grid (:class:`~meshret.body_sdf.BodySDF`).
+
+    Args:
+        arm_pts: (B, T, P, 3) posed arm samples (B = 1); A_R, A_t: (B, T, 22, 3, 3), (B, T, 22, 3) the
+            pose's skinning transforms (the body is the reference: no gradient flows into it).
+
+    Returns:
+        ``(depth, direction)``: (B, T, P) how far inside ``margin`` each sample is (cm, 0 outside) and
+        (B, T, P, 3) the outward direction (the distance field's normalised gradient).
+    """
+    with torch.enable_grad():
+        x = arm_pts.detach()[0].requires_grad_(True)
+        s = sdf.query(x, A_R[0].detach(), A_t[0].detach())
+        (g,) = torch.autograd.grad(s.sum(), x)
+    depth = (margin - s.detach()).clamp(min=0.0)[None]
+    return depth, F.normalize(g, dim=-1)[None]
+
+
+def segment_displacements(depth, direction, arm_seg, arm_frac):
+    """(B, T, P) depths and (B, T, P, 3) directions of the arm samples -> (elbow, wrist) (B, T, 2, 3):
+    per segment the depth-weighted mean push (upper-arm pushes over the sample's fraction along the bone)."""
+    push = depth[..., None] * direction
+    out = []
+    for seg in range(4):
+        m = (arm_seg == seg).to(push.dtype)
+        scale = 1.0 / arm_frac.clamp(min=MIN_FRACTION) if seg % 2 == 0 else torch.ones_like(arm_frac)
+        wgt = depth * m
+        out.append((wgt[..., None] * push * scale[:, None]).sum(2) / wgt.sum(2).clamp(min=1e-6)[..., None])
+    return torch.stack([out[0], out[2]], 2), torch.stack([out[1], out[3]], 2)
+
+
+def arm_sample_segments(weights: torch.Tensor, rows: torch.Tensor, offsets: torch.Tensor, n_arm: int):
+    """Which arm segment each arm sample follows, and where along the upper arm it lies.
+
+    Args:
+        weights: (P, 22) sample skin weights; rows: (P, 4, 3) rest samples; offsets: (22, 3) rest offsets.
+
+    Returns:
+        ``(segment, fraction)``: (n_arm,) long ``2 × side + (0 upper arm / clavicle, 1 forearm / hand)`` and
+        (n_arm,) the fraction along the upper arm (shoulder joint 0, elbow 1), clipped to [0, 1].
+    """
+    from ..sensors.fk import rest_positions_from_offsets
+
+    rest = rest_positions_from_offsets(offsets[None], CANONICAL_PARENTS)[0]
+    w = weights[:n_arm]
+    seg = torch.zeros(n_arm, dtype=torch.long)
+    frac = torch.ones(n_arm)
+    for i, side in enumerate(SIDES):
+        upper = [JOINT_INDEX[f"{side}{n}"] for n in ("Shoulder", "Arm")]
+        lower = [JOINT_INDEX[f"{side}{n}"] for n in ("ForeArm", "Hand")]
+        wu, wl = w[:, upper].sum(1), w[:, lower].sum(1)
+        mine = (wu + wl) > 0.5
+        seg = torch.where(mine, 2 * i + (wl > wu).long(), seg)
+        S, E = rest[JOINT_INDEX[f"{side}Arm"]], rest[JOINT_INDEX[f"{side}ForeArm"]]
+        axis = E - S
+        f = ((rows[:n_arm, 0] - S) @ axis / axis.dot(axis)).clamp(0.0, 1.0)
+        frac = torch.where(mine & (wl <= wu), f, frac)
+    return seg, frac
+
+
+def hand_sensor_sides(coords: torch.Tensor, bones, hands: torch.Tensor) -> list[torch.Tensor]:
+    """The hand sensors split by side: [(K_left,), (K_right,)] indices (by the layout's bone names)."""
+    names = [getattr(b, "name", b) for b in bones]
+    bone = coords[hands, 0].long()
+    return [hands[torch.tensor([names[int(b)].startswith(side) for b in bone], dtype=torch.bool)]
+            for side in SIDES]
+
+
+def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: PlacementOptions | None = None,
+               sdf=None):
+    """The network's rotations with the arms placed (see the module docstring).
+
+    Args:
+        q: (B, T, 22, 6) the network's local rotations on the target; root: (B, T, 3) cm.
+        src, tgt: character geometry dicts (a :class:`~meshret.bank.CharacterBank` selection): ``sensors``
+            (B, S, 4, 3), ``sensor_weights`` (B, S, 22), ``sensor_valid`` (B, S), ``offsets`` (B, 22, 3),
+            ``arm_radius`` (B,).
+        posed_src: (B, T, S, 4, 3) the source's posed sensors.
+        layout: the sensor layout (its contact groups and bone names).
+        samples: ``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)`` the target's surface samples, or None
+            (no push-out).
+        opts: :class:`PlacementOptions`.
+        sdf: the target's :class:`~meshret.body_sdf.BodySDF` (batch of one), or None: the push-out reads
+            the body samples' tangent planes instead.
+
+    Returns:
+        (B, T, 22, 6) local rotations.
+    """
+    opts = opts or PlacementOptions()
+    hands, body = layout.contact_groups()
+    sides = hand_sensor_sides(layout.coords(), layout.bones, hands)
+    R = rotation_6d_to_matrix(q)
+    offs = tgt["offsets"][:, None]
+    seg = frac = None
+    if samples is not None and opts.push:
+        rows, weights, n_arm = samples
+        parts = [arm_sample_segments(weights[b], rows[b], tgt["offsets"][b], n_arm) for b in range(rows.shape[0])]
+        seg, frac = parts[0]
+    for n_pass in range(max(1, int(opts.passes))):
+        g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
+        B, T = q.shape[:2]
+        wrist = torch.zeros(B, T, 2, 3, dtype=R.dtype)
+        elbow = torch.zeros(B, T, 2, 3, dtype=R.dtype)
+        if n_pass == 0:
+            alpha = torch.zeros(B, T, 2, dtype=R.dtype)
+        contact = torch.zeros(B, T, 2, 3, dtype=R.dtype)
+        if opts.contact and n_pass < opts.contact_passes:
+            posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root, tgt["offsets"], CANONICAL_PARENTS)
+            for i, k in enumerate(sides):
+                d, al = contact_displacement(posed_src, posed_tgt, k.to(q.device), body.to(q.device),
+                                             src["arm_radius"], tgt["arm_radius"], opts.reach,
+                                             src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin)
+                contact[:, :, i] = d * al[..., None]
+                alpha[:, :, i] = al
+            wrist = wrist + contact
+        if seg is not None:
+            posed = pose_sensors(rows, weights, R, root, tgt["offsets"], CANONICAL_PARENTS)
+            if sdf is not None:
+                from ..kinematics import skinning_transforms
+                from ..sensors.fk import rest_positions_from_offsets
+
+                rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
+                A_R, A_t = skinning_transforms(g_rot, g_pos, rest[:, None])
+                depth, direction = sdf_pushes(posed[:, :, :n_arm, 0], sdf, A_R, A_t, opts.margin)
+                e_push, w_push = segment_displacements(depth, direction, seg, frac)
+            else:
+                e_push, w_push = push_displacement(posed[:, :, :n_arm, 0], seg, frac, posed[:, :, n_arm:, 0],
+                                                   posed[:, :, n_arm:, 1], tgt["arm_radius"], opts.margin,
+                                                   opts.push_reach)
+            r = opts.max_push * tgt["arm_radius"].reshape(-1, 1, 1, 1)
+            e_push = e_push * (r / e_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
+            w_push = w_push * (r / w_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
+            elbow = elbow + e_push
+            wrist = wrist + (1.0 - (1.0 - opts.contact_push) * alpha[..., None]) * w_push
+        wrist, elbow = gaussian_smooth(wrist, opts.sigma), gaussian_smooth(elbow, opts.sigma)
+        contact = gaussian_smooth(contact, opts.sigma)
+        if n_pass < opts.contact_passes:
+            alpha = gaussian_smooth(alpha, opts.sigma)
+        S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
+        W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
+        E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
+        # the upper arm's push turns the whole arm about the shoulder (abduction), the wrist's moves the
+        # hand from there; a held contact keeps its own goal
+        turn = _swing(F.normalize(E - S, dim=-1), F.normalize(E + elbow - S, dim=-1))
+        E1 = S + (turn @ (E - S)[..., None])[..., 0]
+        W1 = S + (turn @ (W - S)[..., None])[..., 0]
+        a = alpha[..., None]
+        goal = W1 + (1.0 - a) * (wrist - contact) + a * (W + wrist - W1)
+        R = solve_arms(R, g_rot, g_pos, goal, E1)
+    return matrix_to_6d(R)

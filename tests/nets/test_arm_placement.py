@@ -1,0 +1,173 @@
+"""The arm placement stage (meshret.nets.arm_placement) against geometry computed independently."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from meshret.kinematics import forward_kinematics
+from meshret.nets.arm_placement import (PlacementOptions, contact_displacement, gaussian_smooth, place_arms,
+                                        solve_arms, two_bone)
+from meshret.rotations import matrix_to_6d, rotation_6d_to_matrix
+from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+
+
+def _random_rotations(*shape, scale=0.6, seed=0):
+    import roma
+
+    g = torch.Generator().manual_seed(seed)
+    return roma.rotvec_to_rotmat(scale * torch.randn(*shape, 3, generator=g))
+
+
+def test_two_bone_keeps_the_bone_lengths_and_reaches_a_reachable_goal():
+    g = torch.Generator().manual_seed(1)
+    S = torch.randn(64, 3, generator=g) * 10
+    E = S + torch.nn.functional.normalize(torch.randn(64, 3, generator=g), dim=-1) * 30
+    W = E + torch.nn.functional.normalize(torch.randn(64, 3, generator=g), dim=-1) * 25
+    goal = S + torch.nn.functional.normalize(torch.randn(64, 3, generator=g), dim=-1) * 40  # within 5..55
+    E2, W2 = two_bone(S, E, W, goal, E + torch.randn(64, 3, generator=g))
+    assert torch.allclose((E2 - S).norm(dim=-1), torch.full((64,), 30.0), atol=1e-3)
+    assert torch.allclose((W2 - E2).norm(dim=-1), torch.full((64,), 25.0), atol=1e-3)
+    assert torch.allclose(W2, goal, atol=1e-3)
+
+
+def test_two_bone_stops_at_the_reach_on_the_goal_line():
+    S, E, W = torch.zeros(1, 3), torch.tensor([[30.0, 0, 0]]), torch.tensor([[30.0, -25.0, 0]])
+    goal = torch.tensor([[0.0, 0.0, 100.0]])
+    _, W2 = two_bone(S, E, W, goal, E)
+    assert float(W2[0, 2]) == pytest.approx(55.0, abs=0.01)
+    assert float(W2[0, :2].abs().max()) < 1e-3
+
+
+def test_solve_arms_puts_the_wrists_on_their_goals_and_keeps_the_rest():
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("average", seed=0)
+    off = ch.skeleton.offsets
+    R = _random_rotations(1, 5, 22, scale=0.4)
+    root = torch.zeros(1, 5, 3)
+    g_rot, g_pos = forward_kinematics(R, root, off, CANONICAL_PARENTS)
+    hands = [JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"]]
+    elbows = [JOINT_INDEX["LeftForeArm"], JOINT_INDEX["RightForeArm"]]
+    shoulders = [JOINT_INDEX["LeftArm"], JOINT_INDEX["RightArm"]]
+    S, W = g_pos[:, :, shoulders], g_pos[:, :, hands]
+    goal = S + 0.8 * (W - S) + torch.tensor([[2.0, -1.0, 2.0], [-1.0, 2.0, 1.0]])  # nearer: within reach
+    out = solve_arms(R, g_rot, g_pos, goal, g_pos[:, :, elbows])
+    g2_rot, g2_pos = forward_kinematics(out, root, off, CANONICAL_PARENTS)
+    assert torch.allclose(g2_pos[:, :, hands], goal, atol=1e-2)
+    assert torch.allclose(g2_rot[:, :, hands], g_rot[:, :, hands], atol=1e-4)  # the hands keep their orientation
+    moved = {JOINT_INDEX[f"{s}{j}"] for s in ("Left", "Right") for j in ("Arm", "ForeArm", "Hand")}
+    for j in range(22):
+        if j not in moved:
+            assert torch.allclose(out[:, :, j], R[:, :, j]), j
+
+
+def test_gaussian_smoothing_keeps_a_constant_and_damps_noise():
+    c = torch.full((2, 40, 3), 7.0)
+    assert torch.allclose(gaussian_smooth(c, 3.0), c)
+    noise = torch.randn(1, 400, 1, generator=torch.Generator().manual_seed(0))
+    assert float(gaussian_smooth(noise, 3.0).std()) < 0.4 * float(noise.std())
+
+
+def _frames(n):
+    """(n, 3, 3) random orthonormal rows [n; t; b]."""
+    return _random_rotations(n, scale=2.0, seed=3).transpose(-1, -2)
+
+
+def test_contact_displacement_is_zero_when_the_target_is_the_source_moved_rigidly():
+    # one hand sensor 1 radius in front of one body sensor; the target is the same scene rotated and moved
+    Fb = _frames(1)[0]
+    p_body = torch.tensor([0.0, 100.0, 0.0])
+    p_hand = p_body + 1.0 * Fb[0] * 5.0 + 0.3 * Fb[1] * 5.0
+    rows = lambda p, F: torch.cat([p[None], F], 0)  # noqa: E731
+    src = torch.stack([rows(p_hand, Fb), rows(p_body, Fb)])[None, None]  # (1, 1, 2, 4, 3)
+    Q = _random_rotations(1, seed=5)[0]
+    t = torch.tensor([10.0, -3.0, 7.0])
+    tgt = src.clone()
+    tgt[..., 0, :] = src[..., 0, :] @ Q.T + t
+    tgt[..., 1:, :] = src[..., 1:, :] @ Q.T
+    hands, body = torch.tensor([0]), torch.tensor([1])
+    radius = torch.tensor([5.0])
+    delta, alpha = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0)
+    assert float(alpha) == pytest.approx(1.0)
+    assert float(delta.norm()) < 1e-4
+    # the target's hand 4 cm off along some direction: the displacement brings it back
+    v = torch.tensor([1.0, -2.0, 2.0]) * 4.0 / 3.0
+    tgt2 = tgt.clone()
+    tgt2[0, 0, 0, 0] += v
+    delta2, _ = contact_displacement(src, tgt2, hands, body, radius, radius, reach=3.0)
+    assert torch.allclose(delta2[0, 0], -v, atol=1e-4)
+    # a target with twice the arm radius: the offset doubles
+    delta3, _ = contact_displacement(src, tgt, hands, body, radius, 2 * radius, reach=3.0)
+    expected = (p_hand - p_body) @ Q.T
+    assert torch.allclose(delta3[0, 0], expected, atol=1e-3)
+
+
+def test_contact_displacement_ignores_pairs_beyond_reach():
+    F = _frames(1)[0]
+    p_body = torch.zeros(3)
+    p_hand = p_body + F[0] * 50.0  # 10 radii away
+    src = torch.stack([torch.cat([p_hand[None], F]), torch.cat([p_body[None], F])])[None, None]
+    tgt = src.clone()
+    tgt[0, 0, 0, 0] += 20.0
+    delta, alpha = contact_displacement(src, tgt, torch.tensor([0]), torch.tensor([1]), torch.tensor([5.0]),
+                                        torch.tensor([5.0]), reach=3.0)
+    assert float(alpha) == 0.0
+    assert float(delta.norm()) == 0.0
+
+
+def _bank_pair(a, b):
+    from meshret.bank import CharacterBank
+
+    bank = CharacterBank.from_characters([a, b], "paper")
+    return bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+
+
+def test_place_arms_leaves_a_pose_without_contacts_or_penetration_unchanged():
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import as_layout, pose_sensors
+
+    a, b = make_character("average", seed=0), make_character("obese", seed=1)
+    src, tgt = _bank_pair(a, b)
+    R = torch.eye(3).repeat(1, 6, 22, 1, 1)  # the T-pose: the hands far from the body
+    root = a.rest_joints[0].expand(1, 6, 3).clone()
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], R, root, src["offsets"], CANONICAL_PARENTS)
+    q = matrix_to_6d(R)
+    out = place_arms(q, root, src, tgt, posed, as_layout("paper"), None, PlacementOptions())
+    assert torch.allclose(rotation_6d_to_matrix(out), R, atol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def tiny_library(tiny_data_root):
+    from meshret.config import load_recipe, to_plain
+    from meshret.data.build import make_datamodule
+    from tests.conftest import TINY_DATA
+
+    overrides = [o if o.startswith("+") else "+" + o for o in TINY_DATA]
+    dm = make_datamodule(to_plain(load_recipe("meshret", overrides)))
+    dm.setup()
+    return dm.library
+
+
+def test_place_arms_holds_a_generated_hand_contact_on_another_body(tiny_library):
+    """A generated hand-on-chest clip (a hand-body contact, solved on the performer's own mesh) put on
+    another generated body: Copy loosens the contact; placement brings the contact error down, keeps the
+    torso's rotations exactly and the frame count."""
+    from meshret.evaluate import EVAL_FPS, MetricGeometry, pair_rows
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    motion = Motion(clip.root, clip.rotations, clip.fps).resample(EVAL_FPS)
+    copy = Retargeter.copy()
+    out = {"Copy": copy.retarget(motion, source, target), "placed": copy.retarget(motion, source, target, place_arms=True)}
+    rows = pair_rows(motion, source, target, out, geometry=MetricGeometry("paper"), penetration_stride=10)
+    assert rows["Source"]["contact_error"]["n"] > 0
+    c, p = rows["Copy"]["contact_error"]["value"], rows["placed"]["contact_error"]["value"]
+    assert p < 0.7 * c, (c, p)
+    assert out["placed"].num_frames == motion.num_frames
+    torso = [JOINT_INDEX[j] for j in ("Hips", "Spine", "Spine1", "Spine2", "Neck", "Head", "LeftUpLeg", "RightLeg")]
+    assert torch.allclose(out["placed"].rotations[:, torso], out["Copy"].rotations[:, torso], atol=1e-6)
