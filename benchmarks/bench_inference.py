@@ -197,21 +197,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-inference", action="store_true")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
-    from meshret.config import recipe_path
-    from meshret.errors import MeshretError
+    from _common import existing_recipes, load_line
 
-    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}, "
-          f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
+    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, {load_line()}", flush=True)
     out = {"inference": [], "gflops": []}
     if not a.no_gflops:
         out["gflops"] = bench_gflops(a.threads, a.repeats, a.frames)
     if not a.no_inference:
-        for recipe in a.recipe:
-            try:
-                recipe_path(recipe)
-            except MeshretError as exc:
-                print(f"\n[{recipe}] skipped: {exc}")
-                continue
+        for recipe in existing_recipes(a.recipe):
             out["inference"] += bench_inference(recipe, a.threads, a.repeats, a.seconds, a.paths)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))

@@ -77,19 +77,12 @@ def main(argv=None) -> None:
     ap.add_argument("--recipe", "--recipes", dest="recipes", nargs="+", default=["pretrained", "meshret"])
     ap.add_argument("--plain", action="store_true", help="also time the DMI encoder's plain arithmetic")
     args = ap.parse_args(argv)
-    from meshret.config import recipe_path
-    from meshret.errors import MeshretError
+    from _common import existing_recipes, load_line
 
     torch.set_num_threads(args.threads)
-    print(f"threads {torch.get_num_threads()}, OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}, "
-          f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
+    print(f"threads {torch.get_num_threads()}, {load_line()}", flush=True)
     rows = []
-    for name in args.recipes:
-        try:
-            recipe_path(name)
-        except MeshretError as exc:
-            print(f"{name}: skipped ({exc})")
-            continue
+    for name in existing_recipes(args.recipes):
         for plain in ((False, True) if args.plain else (False,)):
             try:
                 t, c = step_seconds(name, args.repeats, args.batch, args.warmup, plain)

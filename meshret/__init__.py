@@ -9,18 +9,17 @@ from .version import __version__  # noqa: E402,F401
 from .errors import MeshretError  # noqa: E402  (light: no torch)
 from . import plugins  # noqa: E402,F401  (light; the registries' first use loads the built-in components and plugins)
 
-#: public name -> (module, attribute), imported on first access
-_LAZY = {
-    "Character": (".character", "Character"),
-    "Motion": (".motion", "Motion"),
-    "Skeleton": (".skeleton", "Skeleton"),
-    "CANONICAL_JOINTS": (".skeleton", "CANONICAL_JOINTS"),
-    "CANONICAL_PARENTS": (".skeleton", "CANONICAL_PARENTS"),
-    "Retargeter": (".retarget", "Retargeter"),
-    "write_motion": (".retarget", "write_motion"),
-    "samples": (".samples", None),
-    "view": (".view", None),  # the subpackage, callable: meshret.view(...) is meshret.view.view(...)
+#: module -> the public names it defines, each imported on first access
+_LAZY_NAMES = {
+    ".character": ("Character",),
+    ".motion": ("Motion",),
+    ".skeleton": ("Skeleton", "CANONICAL_JOINTS", "CANONICAL_PARENTS"),
+    ".retarget": ("Retargeter", "write_motion"),
 }
+#: subpackages imported on first access (``meshret.view(...)`` is ``meshret.view.view(...)``: the package is callable)
+_LAZY_PACKAGES = ("samples", "view")
+_LAZY = {name: (module, name) for module, names in _LAZY_NAMES.items() for name in names}
+_LAZY.update({name: ("." + name, None) for name in _LAZY_PACKAGES})
 
 
 def load_character(path, **kwargs):

@@ -28,35 +28,43 @@ def _retarget(motion, out, source="none.npz", ckpt="none", extra=()):
             str(source), "--out", str(out), *extra]
 
 
-def _bvh_text(path):
-    return Path(path).read_text()
+def _out(tmp):
+    return tmp / "out" / "o.bvh"
+
+
+def _write(tmp, name, content) -> Path:
+    """``tmp/name`` holding ``content`` (bytes or text)."""
+    path = tmp / name
+    (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
+    return path
+
+
+def _edited_bvh(tmp, good, name, edit) -> Path:
+    """A copy of the good BVH whose lines ``edit(lines)`` changed in place."""
+    lines = Path(good).read_text().splitlines()
+    edit(lines)
+    return _write(tmp, name, "\n".join(lines) + "\n")
 
 
 def case_truncated_bvh(tmp, good):
-    text = _bvh_text(good)
-    bad = tmp / "truncated.bvh"
-    bad.write_text(text[: text.index("MOTION") - 30])
-    return _retarget(bad, tmp / "out" / "o.bvh"), "truncated.bvh"
+    text = Path(good).read_text()
+    return _retarget(_write(tmp, "truncated.bvh", text[: text.index("MOTION") - 30]), _out(tmp)), "truncated.bvh"
 
 
 def case_short_rows(tmp, good):
-    lines = _bvh_text(good).splitlines()
-    lines[-2] = " ".join(lines[-2].split()[:-4])
-    bad = tmp / "short_rows.bvh"
-    bad.write_text("\n".join(lines) + "\n")
-    return _retarget(bad, tmp / "out" / "o.bvh"), "short_rows.bvh"
+    def drop_four_values(lines):
+        lines[-2] = " ".join(lines[-2].split()[:-4])
+
+    return _retarget(_edited_bvh(tmp, good, "short_rows.bvh", drop_four_values), _out(tmp)), "short_rows.bvh"
 
 
 def case_empty_file(tmp, good):
-    bad = tmp / "empty.bvh"
-    bad.write_text("")
-    return _retarget(bad, tmp / "out" / "o.bvh"), "empty.bvh"
+    return _retarget(_write(tmp, "empty.bvh", ""), _out(tmp)), "empty.bvh"
 
 
 def case_random_bytes_glb(tmp, good):
-    bad = tmp / "random.glb"
-    bad.write_bytes(np.random.default_rng(0).bytes(2000))
-    return _retarget(good, tmp / "out" / "o.bvh", source=bad), "random.glb"
+    bad = _write(tmp, "random.glb", np.random.default_rng(0).bytes(2000))
+    return _retarget(good, _out(tmp), source=bad), "random.glb"
 
 
 def case_glb_without_skin(tmp, good):
@@ -64,29 +72,28 @@ def case_glb_without_skin(tmp, good):
 
     bad = tmp / "noskin.glb"
     trimesh.creation.box().export(bad)
-    return _retarget(good, tmp / "out" / "o.bvh", source=bad), "noskin.glb"
+    return _retarget(good, _out(tmp), source=bad), "noskin.glb"
 
 
 def case_npz_missing_key(tmp, good):
     bad = tmp / "nokey.npz"
     np.savez(bad, rest_vertices=np.zeros((3, 3), np.float32), rest_faces=np.zeros((1, 3), np.int32))
-    return _retarget(good, tmp / "out" / "o.bvh", source=bad), "nokey.npz"
+    return _retarget(good, _out(tmp), source=bad), "nokey.npz"
 
 
 def case_nan_in_a_frame(tmp, good):
-    lines = _bvh_text(good).splitlines()
-    vals = lines[-3].split()
-    vals[5] = "nan"
-    lines[-3] = " ".join(vals)
-    bad = tmp / "nan.bvh"
-    bad.write_text("\n".join(lines) + "\n")
-    return _retarget(bad, tmp / "out" / "o.bvh"), "nan.bvh"
+    def nan_in_sixth_value(lines):
+        vals = lines[-3].split()
+        vals[5] = "nan"
+        lines[-3] = " ".join(vals)
+
+    return _retarget(_edited_bvh(tmp, good, "nan.bvh", nan_in_sixth_value), _out(tmp)), "nan.bvh"
 
 
 def case_unmappable_rig(tmp, good):
     rig = [("root", None, (0, 90, 0)), ("a", "root", (0, 10, 0)), ("b", "a", (0, 10, 0))]
     bad = write_rig_bvh(tmp / "unmappable.bvh", rig, frames=3)
-    return _retarget(bad, tmp / "out" / "o.bvh"), "unmappable.bvh"
+    return _retarget(bad, _out(tmp)), "unmappable.bvh"
 
 
 def case_recipe_typo(tmp, good):
@@ -98,9 +105,8 @@ def case_unknown_recipe(tmp, good):
 
 
 def case_random_checkpoint(tmp, good):
-    bad = tmp / "random.ckpt"
-    bad.write_bytes(np.random.default_rng(1).bytes(5000))
-    return _retarget(good, tmp / "out" / "o.bvh", ckpt=bad), "random.ckpt"
+    bad = _write(tmp, "random.ckpt", np.random.default_rng(1).bytes(5000))
+    return _retarget(good, _out(tmp), ckpt=bad), "random.ckpt"
 
 
 def case_foreign_checkpoint(tmp, good):
@@ -108,7 +114,7 @@ def case_foreign_checkpoint(tmp, good):
 
     bad = tmp / "foreign.ckpt"
     torch.save({"state_dict": {"w": torch.zeros(2)}}, bad)
-    return _retarget(good, tmp / "out" / "o.bvh", ckpt=bad), "foreign.ckpt"
+    return _retarget(good, _out(tmp), ckpt=bad), "foreign.ckpt"
 
 
 def case_missing_output_folder(tmp, good):
@@ -120,7 +126,7 @@ def case_unknown_output_extension(tmp, good):
 
 
 def case_negative_refine(tmp, good):
-    return _retarget(good, tmp / "out" / "o.bvh", extra=["--refine", "-5"]), "--refine"
+    return _retarget(good, _out(tmp), extra=["--refine", "-5"]), "--refine"
 
 
 def case_plugin_raising_on_import(tmp, good):

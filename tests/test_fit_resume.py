@@ -10,16 +10,15 @@ batch's item ids (source and target characters, and the window's rotation sum) t
 import csv
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
 
 from tests.conftest import TINY_DATA, TINY_MODEL
+from tests.interrupt import kill_when, start_meshret
 
 ROOT = Path(__file__).resolve().parents[1]
 EVERY = 3  # checkpoint interval, batches
@@ -94,21 +93,9 @@ def test_sigkill_then_resume_keeps_order_rows_and_names(tiny_data_root, tmp_path
     # killed in the second epoch, mid-epoch, then resumed
     log = tmp_path / "run.jsonl"
     env = _env(tiny_data_root, tmp_path, log)
-    p = subprocess.Popen([sys.executable, "-m", "meshret", *_args(runs, "killed")], cwd=tmp_path, env=env,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    p = start_meshret(_args(runs, "killed"), env, tmp_path)
     last = runs / "killed" / "checkpoints" / "last.ckpt"
-    deadline = time.time() + 900
-    try:
-        while time.time() < deadline and p.poll() is None:
-            if last.exists() and _batches(last) >= 15:
-                break
-            time.sleep(0.05)
-        assert p.poll() is None, "the run finished before it could be interrupted"
-        os.killpg(p.pid, signal.SIGKILL)
-        p.wait(30)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
+    kill_when(p, lambda: last.exists() and _batches(last) >= 15, seconds=900, poll=0.05)
     done = _batches(last)
     assert done % EVERY == 0 and 12 < done < BATCHES
     ran = log.read_text().splitlines()

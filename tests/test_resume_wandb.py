@@ -1,15 +1,12 @@
 """Resume an interrupted run from its last checkpoint; log to wandb offline without a network."""
 
 import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 import torch
 
 from tests.conftest import TINY_DATA, TINY_MODEL
+from tests.interrupt import kill_when, start_meshret
 from tests.test_fit_cli import run_cli
 
 
@@ -23,23 +20,10 @@ def _args(run_dir, extra=()):
 def test_kill_mid_epoch_then_resume(tiny_data_root, tmp_path):
     env = dict(os.environ, MESHRET_DATA=str(tiny_data_root), OMP_NUM_THREADS="1", WANDB_MODE="disabled")
     run_dir = tmp_path / "runs"
-    proc = subprocess.Popen([sys.executable, "-m", "meshret", *_args(run_dir)], cwd=tmp_path, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = start_meshret(_args(run_dir), env, tmp_path)
     last = run_dir / "interrupted" / "checkpoints" / "last.ckpt"
-    deadline = time.time() + 300
-    try:
-        while time.time() < deadline and proc.poll() is None:
-            if last.exists():
-                step = torch.load(last, weights_only=True)["global_step"]
-                if step >= 4:
-                    break
-            time.sleep(0.2)
-        assert proc.poll() is None, "the run finished before it could be interrupted"
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    kill_when(proc, lambda: last.exists() and torch.load(last, weights_only=True)["global_step"] >= 4, seconds=300,
+              poll=0.2)
     killed = torch.load(last, weights_only=True)
     assert 0 < killed["global_step"] < 128  # 2 epochs x 32 batches x 2 optimizers
     run_cli(["fit", *_args(run_dir)[1:], f"ckpt_path={last}"], tiny_data_root, tmp_path)
