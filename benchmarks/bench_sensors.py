@@ -50,16 +50,16 @@ def main() -> int:
 
     import meshret
     from meshret.sensors import Association, extract_sensors
-    from meshret.sensors import scs
+    from meshret.sensors.raycast import clear_mesh_queries, embree_available
 
     chars = [meshret.load_character(p) for p in paths]
-    print(f"torch threads {torch.get_num_threads()}; embree: {scs._embree_available()}; layout paper (288 sensors)")
+    print(f"torch threads {torch.get_num_threads()}; embree: {embree_available()}; layout paper (288 sensors)")
     print(f"{'character':22s} {'V':>6s} {'F':>6s} {'cold ms':>8s} {'warm ms':>8s} {'valid':>6s}")
     colds = []
     for ch in chars:
         cold, warm = [], []
         for _ in range(args.repeats):
-            scs._QUERIES.clear()
+            clear_mesh_queries()
             t = time.perf_counter()
             s = extract_sensors(ch, cache=False)
             cold.append(time.perf_counter() - t)

@@ -38,7 +38,7 @@ traffic, so the fast path is arranged around that:
   hundreds of MB per layer;
 * invalid pairs are not computed: observers with no valid pair not at all (their latent is zeros,
   as the masked pool gives, and the per-frame stage masks them), and within an observer only its
-  valid pairs (observers sorted by valid count, see :func:`_pool_rows`), so the max needs no mask
+  valid pairs (observers sorted by valid count, see :func:`~meshret.nets.blocked.pool_rows`), so the max needs no mask
   and no masked copy of the activations;
 * without gradients, activations go to two reused buffers (``addmm(out=)``, in-place LayerNorm with
   its centring folded into the preceding Linear, in-place ReLU): no allocation per block.
@@ -56,6 +56,7 @@ from torch.utils.checkpoint import checkpoint
 from ..errors import InvalidValueError
 from ..fields.base import field_part
 from ..registry import ENCODERS
+from .blocked import Workspace, is_layer_norm, mlp_plan, pool_rows, run_mlp
 from .pointnet import PointNet, SemanticEmbedding
 
 DMI_GROUPS: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
@@ -188,9 +189,9 @@ class DMIEncoder(nn.Module):
             B, T, K = valid.shape[:3]
             frame = self.per_frame[name]
             flat = h.reshape(B * T * K, -1)
-            ws = None if torch.is_grad_enabled() else _Workspace()
-            plan = None if ws is None else _plan(frame.mlp)
-            pooled = _pool_rows(lambda idx: _mlp(frame.mlp, flat.index_select(0, idx), ws, plan, first=1),
+            ws = None if torch.is_grad_enabled() else Workspace()
+            plan = None if ws is None else mlp_plan(frame.mlp)
+            pooled = pool_rows(lambda idx: run_mlp(frame.mlp, flat.index_select(0, idx), ws, plan, first=1),
                                 valid.any(-1).reshape(B * T, K), frame.d_model, self.block_points, dtype=h.dtype)
             return pooled.reshape(B, T, -1)
         B, T, K, M, P = values.shape
@@ -220,7 +221,7 @@ class DMIEncoder(nn.Module):
         per_point = T * K * M  # points per batch element: point index // per_point = b
         scale = height.to(values.dtype).reshape(B)
         use_table = observers is not None and targets is not None and coords is not None
-        ws = None if torch.is_grad_enabled() else _Workspace()
+        ws = None if torch.is_grad_enabled() else Workspace()
         if use_table:
             S = coords.shape[0]
             table = self.semantic_table(name, coords, observers)
@@ -229,11 +230,11 @@ class DMIEncoder(nn.Module):
             geo_all = v[:, :Fg]
             plan = None
             if ws is not None:
-                centred = len(enc.mlp) > 1 and _is_norm(enc.mlp[1])
+                centred = len(enc.mlp) > 1 and is_layer_norm(enc.mlp[1])
                 if centred:  # the first LayerNorm's centring folded into the table and W_geo (see _plan)
                     table = table - table.mean(-1, keepdim=True)
                     w_geo = w_geo - w_geo.mean(-1, keepdim=True)
-                plan = _plan(enc.mlp[1:], centered=centred)
+                plan = mlp_plan(enc.mlp[1:], centered=centred)
 
             def points(idx):
                 geo = geo_all.index_select(0, idx)
@@ -245,15 +246,15 @@ class DMIEncoder(nn.Module):
                 else:  # into a reused buffer: no fresh pages per block
                     h = torch.index_select(table, 0, row, out=ws.buffer(0, idx.shape[0], table.shape[1], table))
                     h = torch.addmm(h, geo, w_geo, out=h)
-                return _mlp(enc.mlp[1:], h, ws, plan, first=0)
+                return run_mlp(enc.mlp[1:], h, ws, plan, first=0)
         else:
-            plan = None if ws is None else _plan(enc.mlp)
+            plan = None if ws is None else mlp_plan(enc.mlp)
 
             def points(idx):
                 x = self.pair_features(v.index_select(0, idx)[:, None, :], scale.index_select(0, idx // per_point))
-                return _mlp(enc.mlp, x[:, 0], ws, plan, first=1)
+                return run_mlp(enc.mlp, x[:, 0], ws, plan, first=1)
         chunk = None if self.chunk_points is None or not torch.is_grad_enabled() else self.chunk_points
-        out = _pool_rows(points, valid.reshape(B * T * K, M), enc.d_model, self.block_points, chunk, values.dtype)
+        out = pool_rows(points, valid.reshape(B * T * K, M), enc.d_model, self.block_points, chunk, values.dtype)
         return out.reshape(B, T, K, -1)
 
     def forward(self, field: Mapping, height: torch.Tensor, coords: torch.Tensor | None = None) -> torch.Tensor:
@@ -272,132 +273,3 @@ class DMIEncoder(nn.Module):
             latents.append(self.encode_group(g, field_part(part, "values"), field_part(part, "validity"), height,
                                              coords=coords, **ids))
         return self.out(torch.cat(latents, dim=-1))
-
-
-def _pool_rows(points, mask: torch.Tensor, width: int, block_points: int, chunk_points: int | None = None,
-               dtype: torch.dtype = torch.float32):
-    """Max over each row's valid points of ``points(index)``, in blocks; zeros for rows with none.
-
-    Args:
-        points: ``(n,) long flat point indices (row · M + slot) -> (n, width)`` point features.
-        mask: (R, M) bool validity of the points.
-        width: feature width.
-        block_points: about this many points per call of ``points`` (cache blocking).
-        chunk_points: with gradients on, run the blocks in checkpointed chunks of about this many points.
-        dtype: of the zeros returned when no row has a valid point.
-
-    Returns:
-        (R, width). Only valid points are computed: rows are taken in order of decreasing valid count,
-        each row's valid slots first, and a block of rows evaluates as many slots as its fullest row
-        has (a shorter row repeats its first valid slot there, which leaves its max unchanged). Rows
-        with no valid point are never computed. No masked copy of the activations is made.
-    """
-    R, M = mask.shape
-    counts = mask.sum(-1)
-    rows = counts.nonzero().squeeze(1)
-    if rows.numel() == 0:
-        return torch.zeros(R, width, dtype=dtype, device=mask.device)
-    rows = rows.index_select(0, torch.argsort(counts.index_select(0, rows), descending=True, stable=True))
-    cnt = counts.index_select(0, rows)
-    order = torch.argsort((~mask.index_select(0, rows)).to(torch.uint8), dim=-1, stable=True)  # valid slots first
-    slots = torch.where(torch.arange(M, device=mask.device) < cnt[:, None], order, order[:, :1])
-    flat = rows[:, None] * M + slots  # (n, M) point indices
-
-    def run(flat_rows, cnt_rows):
-        sizes, out, i = cnt_rows.tolist(), [], 0
-        while i < len(sizes):
-            m = sizes[i]  # the fullest row of this block (rows are sorted)
-            step = max(1, block_points // m)
-            out.append(points(flat_rows[i:i + step, :m].reshape(-1)).reshape(-1, m, width).amax(1))
-            i += step
-        return torch.cat(out, 0)
-
-    if chunk_points is None:
-        pooled = run(flat, cnt)
-    else:
-        step = max(1, chunk_points // max(M, 1))
-        pooled = torch.cat([checkpoint(run, flat[i:i + step], cnt[i:i + step], use_reentrant=False)
-                            for i in range(0, rows.numel(), step)], 0)
-    return pooled.new_zeros((R, width)).index_copy(0, rows, pooled)
-
-
-class _Workspace:
-    """Reused activation buffers for the no-grad path: two ping-pong flat buffers (a block's layers
-    alternate between them), grown on demand. Fresh tensors per block would be fresh pages from the OS
-    each time (glibc returns large freed blocks), which measured as costly as the GEMMs themselves."""
-
-    def __init__(self):
-        self._flat: dict[int, torch.Tensor] = {}
-
-    def buffer(self, slot: int, n: int, c: int, like: torch.Tensor | None = None) -> torch.Tensor:
-        """A contiguous (n, c) view of buffer ``slot`` (0 or 1)."""
-        flat = self._flat.get(slot)
-        if flat is None or flat.numel() < n * c:
-            kw = {"dtype": like.dtype, "device": like.device} if like is not None else {}
-            flat = self._flat[slot] = torch.empty(n * c, **kw)
-        return flat[:n * c].view(n, c)
-
-
-def _is_norm(m) -> bool:
-    return isinstance(m, nn.LayerNorm) and len(m.normalized_shape) == 1
-
-
-def _plan(mods, centered: bool = False) -> list[tuple]:
-    """The no-grad plan of a ``Linear`` / ``LayerNorm`` / ``ReLU`` stack.
-
-    A LayerNorm's centring is folded into the Linear before it: ``(W - mean_rows W) x + (b - mean b)``
-    is ``y - mean(y)`` in exact arithmetic, so the norm only needs ``|y_c|`` (one read) instead of a
-    mean and a subtraction pass. ``centered``: the input of a leading LayerNorm is already centred
-    (the caller folded it, as the semantic table does).
-    """
-    mods = list(mods)
-    plan: list[tuple] = []
-    for i, m in enumerate(mods):
-        nxt = mods[i + 1] if i + 1 < len(mods) else None
-        if isinstance(m, nn.Linear):
-            w = m.weight
-            b = m.bias if m.bias is not None else w.new_zeros(w.shape[0])
-            if _is_norm(nxt):
-                w, b = w - w.mean(0, keepdim=True), b - b.mean()
-            plan.append(("linear", w.t(), b))
-        elif _is_norm(m):
-            prev = mods[i - 1] if i > 0 else None
-            plan.append(("norm", m, isinstance(prev, nn.Linear) or (i == 0 and centered)))
-        elif isinstance(m, nn.ReLU):
-            plan.append(("relu",))
-        else:
-            plan.append(("module", m))
-    return plan
-
-
-def _mlp(mods, h: torch.Tensor, ws: _Workspace | None, plan: list[tuple] | None = None, first: int = 0) -> torch.Tensor:
-    """A PointNet MLP (``Linear``, ``LayerNorm``, ``ReLU`` modules) on (n, C_in) points -> (n, C_out).
-
-    ``ws`` None: the modules themselves (autograd). With a workspace (no grad): the same arithmetic
-    (:func:`_plan`, default ``_plan(mods)``) into reused buffers, ``addmm(..., out=)`` and in-place
-    norm / ReLU; ``first`` is the buffer slot ``h`` already occupies (the first layer writes to the other).
-    """
-    if ws is None:
-        for m in mods:
-            h = m(h)
-        return h
-    slot = first
-    for step in (plan if plan is not None else _plan(mods)):
-        kind = step[0]
-        if kind == "linear":
-            slot = 1 - slot
-            _, wt, b = step
-            h = torch.addmm(b, h, wt, out=ws.buffer(slot, h.shape[0], wt.shape[1], h))
-        elif kind == "norm":
-            _, m, centered = step
-            if not centered:
-                h.sub_(h.mean(-1, keepdim=True))
-            rstd = torch.linalg.vector_norm(h, 2, -1, keepdim=True).square_().div_(h.shape[-1]).add_(m.eps).rsqrt_()
-            h.mul_(rstd)
-            if m.weight is not None:
-                torch.addcmul(m.bias, h, m.weight, out=h) if m.bias is not None else h.mul_(m.weight)
-        elif kind == "relu":
-            h.clamp_min_(0.0)
-        else:
-            h = step[1](h)
-    return h

@@ -75,8 +75,9 @@ import torch
 
 from ..atomic import atomic_torch_save
 from ..skeleton import BODY_PARTS, JOINT_PART, PART_INDEX
-from .bones import association_joints, bone_endpoints, bone_parts, dominant_joints
+from .bones import association_joints, bone_endpoints, bone_parts
 from .layouts import SensorLayout, as_layout
+from .raycast import barycentric, clear_mesh_queries, mesh_query
 
 VERSION = "scs-2"
 """Bump when extraction changes; part of the cache key."""
@@ -187,85 +188,6 @@ def sensor_rays(character, layout, ends: torch.Tensor | None = None) -> tuple[to
     return origin, direction, d_bone
 
 
-# ----------------------------------------------------------------------------------------------------
-# ray casting
-
-
-def _embree_available() -> bool:
-    try:
-        import trimesh.ray.ray_pyembree  # noqa: F401
-    except Exception:
-        return False
-    return True
-
-
-class _MeshQuery:
-    """A character's rest mesh, its embree scene, welded vertex normals and dominant joints (built once)."""
-
-    def __init__(self, character):
-        import trimesh
-
-        self.vertices = character.vertices.detach().cpu().numpy().astype(np.float64)
-        self.faces = character.faces.detach().cpu().numpy()
-        self.weights = character.weights.detach().cpu().numpy().astype(np.float64)
-        self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
-        if _embree_available():
-            from trimesh.ray.ray_pyembree import RayMeshIntersector
-        else:  # pragma: no cover - depends on the platform
-            warnings.warn("embreex is not installed: sensor ray casting falls back to trimesh's pure-python "
-                          "intersector (about 2000x slower); pip install embreex", stacklevel=3)
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-        self.intersector = RayMeshIntersector(self.mesh)
-        self.uses_embree = type(self.intersector).__module__.endswith("ray_pyembree")
-        self.face_normals, self.vertex_normals = _normals(self.vertices, self.faces)
-        self.mesh.face_normals = self.face_normals  # trimesh's multi-hit loop needs them; do not recompute
-        self.dominant = dominant_joints(character.weights)
-
-    def cast(self, origins: np.ndarray, directions: np.ndarray):
-        """Every hit along every ray: locations (H, 3), ray index (H,), triangle index (H,)."""
-        return self.intersector.intersects_location(origins, directions, multiple_hits=True)
-
-
-def _normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit face normals (F, 3) and angle-weighted vertex normals (V, 3) over position-welded vertices.
-
-    Vertices at the same position (UV seams) share one normal, so a seam does not bend the frames.
-    """
-    tri = v[f]  # (F, 3, 3)
-    e = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2]], axis=1)  # edge k: k -> k+1
-    cross = np.cross(e[:, 0], -e[:, 2])
-    fn = cross / np.maximum(np.sqrt(np.einsum("ij,ij->i", cross, cross)), 1e-20)[:, None]
-    e = e / np.maximum(np.sqrt(np.einsum("ijk,ijk->ij", e, e)), 1e-20)[..., None]
-    # corner angle k between edge k (out of corner k) and edge k-1 reversed (into corner k)
-    cos = -np.einsum("ijk,ijk->ij", e, np.roll(e, 1, axis=1))
-    ang = np.arccos(np.clip(cos, -1.0, 1.0))  # (F, 3)
-    # weld by rounded position (one int64 key per vertex)
-    scale = max(float(np.ptp(v, axis=0).max()), 1e-9) * 1e-6
-    qv = np.round((v - v.min(0)) / scale).astype(np.int64)
-    key = (qv[:, 0] * 1_000_003 + qv[:, 1]) * 1_000_033 + qv[:, 2]
-    _, inverse = np.unique(key, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    fw = inverse[f].reshape(-1)  # (3F,) welded corner vertices
-    contrib = (ang[:, :, None] * fn[:, None, :]).reshape(-1, 3)
-    n_w = int(inverse.max()) + 1
-    vn = np.stack([np.bincount(fw, weights=contrib[:, c], minlength=n_w) for c in range(3)], axis=1)
-    vn /= np.maximum(np.sqrt(np.einsum("ij,ij->i", vn, vn)), 1e-20)[:, None]
-    return fn, vn[inverse]
-
-
-_QUERIES: dict[str, _MeshQuery] = {}
-
-
-def _query(character) -> _MeshQuery:
-    key = character.digest()
-    q = _QUERIES.get(key)
-    if q is None:
-        if len(_QUERIES) >= 16:
-            _QUERIES.pop(next(iter(_QUERIES)))
-        q = _QUERIES[key] = _MeshQuery(character)
-    return q
-
-
 def _lateral(forward: np.ndarray) -> np.ndarray:
     lat = np.cross([0.0, 1.0, 0.0], forward)
     return lat / max(np.linalg.norm(lat), 1e-12)
@@ -301,7 +223,7 @@ def _extract(character, layout: SensorLayout, rule: Association) -> SensorSet:
 
     if S == 0 or character.faces.numel() == 0:
         return result()
-    q = _query(character)
+    q = mesh_query(character)
     ends = bone_endpoints(character, layout.bones, dominant=q.dominant)
     origin, direction, d_bone = (x.numpy() for x in sensor_rays(character, layout, ends=ends))
     loc, iray, itri = q.cast(origin, direction)
@@ -335,7 +257,7 @@ def _extract(character, layout: SensorLayout, rule: Association) -> SensorSet:
     rays, tris, pts = iray[hit], itri[hit], loc[hit]
 
     fv = q.faces[tris]  # (n, 3)
-    bary = np.clip(_barycentric(q.vertices[fv], pts), 0.0, None)
+    bary = np.clip(barycentric(q.vertices[fv], pts), 0.0, None)
     bary /= np.maximum(bary.sum(-1, keepdims=True), 1e-12)
     w = (bary[..., None] * q.weights[fv]).sum(1)
     w /= np.maximum(w.sum(-1, keepdims=True), 1e-12)
@@ -363,18 +285,6 @@ def _extract(character, layout: SensorLayout, rule: Association) -> SensorSet:
     return result()
 
 
-def _barycentric(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) triangles, (n, 3) points in their planes -> (n, 3) barycentric coordinates."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    v0, v1, v2 = b - a, c - a, p - a
-    d00, d01, d11 = (v0 * v0).sum(-1), (v0 * v1).sum(-1), (v1 * v1).sum(-1)
-    d20, d21 = (v2 * v0).sum(-1), (v2 * v1).sum(-1)
-    den = np.maximum(d00 * d11 - d01 * d01, 1e-20)
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    return np.stack([1 - v - w, v, w], axis=-1)
-
-
 # ----------------------------------------------------------------------------------------------------
 # caching
 
@@ -389,7 +299,7 @@ def cache_dir() -> Path:
 
 def clear_memory_cache() -> None:
     _MEMORY.clear()
-    _QUERIES.clear()
+    clear_mesh_queries()
 
 
 def _cache_key(character, layout: SensorLayout, rule: Association) -> str:

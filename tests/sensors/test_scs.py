@@ -12,6 +12,7 @@ from meshret.errors import ConfigError
 from meshret.registry import SENSOR_LAYOUTS
 from meshret.sensors import BONE_INDEX, BONES, Association, GridLayout, SensorLayout, extract_sensors
 from meshret.sensors import scs
+from meshret.sensors.raycast import mesh_query
 from meshret.sensors.scs import sensor_rays
 from meshret.skeleton import PART_INDEX
 from tests.conftest import mixamo_characters
@@ -143,7 +144,7 @@ def test_misses_are_invalid_zeros_not_errors():
 
 def test_embree_is_used():
     pytest.importorskip("embreex")
-    q = scs._query(cylinder_character())
+    q = mesh_query(cylinder_character())
     assert q.uses_embree and type(q.intersector).__module__ == "trimesh.ray.ray_pyembree"
 
 
