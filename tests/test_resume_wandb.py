@@ -1,7 +1,11 @@
 """Resume an interrupted run from its last checkpoint; log to wandb offline without a network."""
 
+import hashlib
+import json
 import os
 
+import imageio.v3 as iio
+import numpy as np
 import pytest
 import torch
 
@@ -43,19 +47,42 @@ def test_wandb_offline_run_folder(tiny_data_root, tmp_path, monkeypatch):
                     f"run_dir={tmp_path / 'runs'}"], tiny_data_root, tmp_path)
     runs = list((tmp_path / "runs").glob("*/wandb/offline-run-*"))
     assert len(runs) == 1, proc.stdout[-2000:]
+    history = _history(runs[0])
+    for key in ("train/loss", "train/dmi", "val/contact_error"):
+        assert key in history, sorted(history)
+    # val/clip, the ValidationClip callback's rendered clip through the logger's log_video: wandb stores a
+    # media value as nested items (["val/clip", "_type"], [..., "videos"], ...), the file under files/
+    clip = history["val/clip"]
+    assert clip["_type"] == "videos" and clip["count"] == 1, clip
+    (video,) = clip["videos"]
+    gif = runs[0] / "files" / video["path"]
+    assert video["_type"] == "video-file" and gif.suffix == ".gif"
+    assert hashlib.sha256(gif.read_bytes()).hexdigest() == video["sha256"]
+    frames = iio.imread(gif, index=None)
+    assert frames.shape[0] == 8 and frames.shape[1] == 160  # ValidationClip's max_frames, height
+    assert np.abs(frames[1:].astype(int) - frames[0]).max() > 0  # the clip moves
+    assert not list((tmp_path / "tmp").glob("meshret-clip-*"))  # its temporary folder is removed
+
+
+def _history(run_folder) -> dict:
+    """The last value of every history key of an offline wandb run (``run-*.wandb``), values JSON-decoded;
+    a nested item (a media value: ``nested_key`` [key, field]) becomes ``{field: value}`` under its key."""
     from wandb.proto import wandb_internal_pb2 as pb
 
     from tests.test_sweep import wandb_records
 
-    keys = set()
-    for f in runs[0].glob("*.wandb"):
+    history: dict = {}
+    for f in run_folder.glob("*.wandb"):
         for payload in wandb_records(f):
             rec = pb.Record()
             rec.ParseFromString(payload)
-            if rec.WhichOneof("record_type") == "history":
-                keys |= {item.key or "/".join(item.nested_key) for item in rec.history.item}
-    # (val/clip, the ValidationClip callback's rendered clip, does not reach the offline run's history yet:
-    # left open, see the closing note of issue 16)
-    for key in ("train/loss", "train/dmi", "val/contact_error"):
-        assert key in keys, sorted(keys)
-    assert not list((tmp_path / "tmp").glob("meshret-clip-*"))  # its temporary folder is removed
+            if rec.WhichOneof("record_type") != "history":
+                continue
+            for item in rec.history.item:
+                value = json.loads(item.value_json)
+                if item.key:
+                    history[item.key] = value
+                else:
+                    key, *field = item.nested_key
+                    history.setdefault(key, {})["/".join(field)] = value
+    return history
