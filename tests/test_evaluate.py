@@ -3,6 +3,7 @@
 import json
 import re
 
+import numpy as np
 import pytest
 import torch
 
@@ -106,7 +107,7 @@ def test_table_markdown_and_json_hold_the_same_numbers(tmp_path):
     _check_table_matches(result, text)
     assert "== SC+SM" in text  # a split without pairs is still shown
     md = to_markdown(result)
-    assert "| Copy | 0.1235 | 0.0100 | 1.7000 | 5.2600 | 0.3000 |" in md
+    assert "| Copy | 0.1235 | 0.0100 | 1.7000 | 5.2600 | 0.3000 | - | - | - |" in md  # posture columns unfed
     assert md.count("| Source |") == (len(SPLITS) + 1) + len(METRICS)
     paths = write_outputs(result, tmp_path / "out")
     assert json.loads(paths["json"].read_text()) == result
@@ -189,3 +190,85 @@ def test_cli_evaluates_a_tiny_checkpoint_and_copy_refinement(tiny_data_root, tmp
         assert table["Source"]["mse"] is None
         assert table["Copy"]["mse"] is not None  # procedural data: every pair has ground truth
         assert all(table[r]["penetration"] is not None for r in result["meta"]["rows"])
+
+
+def _hand_cosines(src_joints: np.ndarray, out_joints: np.ndarray) -> np.ndarray:
+    """(T,) by hand: the mean cosine of left hand -> head, right hand -> head, left -> right hand."""
+    from meshret.skeleton import JOINT_INDEX
+
+    lh, rh, head = JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"], JOINT_INDEX["Head"]
+
+    def vectors(j):
+        return [j[:, head] - j[:, lh], j[:, head] - j[:, rh], j[:, rh] - j[:, lh]]
+
+    cos = [(a * b).sum(-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+           for a, b in zip(vectors(src_joints), vectors(out_joints))]
+    return np.mean(cos, axis=0)
+
+
+def _torso_degrees(out_global: np.ndarray, copy_global: np.ndarray) -> np.ndarray:
+    """(T,) by hand (scipy): the largest angle over hips and spine joints between two global rotations."""
+    from scipy.spatial.transform import Rotation
+
+    from meshret.skeleton import JOINT_INDEX
+
+    idx = [JOINT_INDEX[n] for n in ("Hips", "Spine", "Spine1", "Spine2")]
+    rel = np.einsum("tjba,tjbc->tjac", out_global[:, idx], copy_global[:, idx])  # R_outᵀ R_copy
+    return np.degrees(Rotation.from_matrix(rel.reshape(-1, 3, 3)).magnitude()).reshape(len(rel), -1).max(-1)
+
+
+@pytest.mark.slow
+def test_cli_reports_hand_cosine_and_torso_deviation_per_pair_and_pooled(tiny_data_root, tiny_library, tmp_path):
+    """Issue 15's posture columns through ``meshret evaluate`` (Copy and Copy+refine2, one pair a split),
+    against the hand-direction cosine and the torso angles computed here from the same clips."""
+    from meshret.evaluate import EVAL_FPS
+    from meshret.kinematics import forward_kinematics
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+    from meshret.rotations import rotation_6d_to_matrix
+
+    out = tmp_path / "eval"
+    proc = run_cli(["evaluate", "--ckpt", "none", "--refine", "2", "--max-items", "1", "--penetration-stride", "30",
+                    "--out", str(out), "recipe=meshret", *plus(TINY_DATA)], tiny_data_root, tmp_path)
+    result = json.loads((out / "evaluation.json").read_text())
+    keys = [c["key"] for c in result["meta"]["columns"]]
+    assert keys[-3:] == ["hand_cosine", "torso_deviation", "torso_deviation_max"]
+    header = next(ln for ln in proc.stdout.splitlines() if ln.startswith("Method"))
+    assert header.endswith("Hand cos   Torso dev  Torso dev max"), header
+
+    def fk(motion, character):
+        g, j = forward_kinematics(rotation_6d_to_matrix(motion.rotations), motion.root, character.skeleton.offsets,
+                                  character.skeleton.parents)
+        return g.double().numpy(), j.double().numpy()
+
+    moved = []
+    for pair in result["pairs"]:
+        clip = tiny_library.find(pair["source"], pair["motion"])
+        source, target = tiny_library.characters[pair["source"]], tiny_library.characters[pair["target"]]
+        motion = Motion(clip.root, clip.rotations, float(clip.fps), name=f"{clip.character}/{clip.motion}",
+                        source=clip.source).resample(EVAL_FPS)
+        g_src, j_src = fk(motion, source)
+        for row, steps in (("Copy", 0), ("Copy+refine2", 2)):
+            g_out, j_out = fk(Retargeter.copy().retarget(motion, source, target, refine=steps), target)
+            got = pair["rows"][row]
+            cos, dev = _hand_cosines(j_src, j_out), _torso_degrees(g_out, g_src)  # Copy's globals = the source's
+            assert got["hand_cosine"]["value"] == pytest.approx(cos.mean(), abs=2e-5), (pair, row)
+            assert got["torso_deviation"]["value"] == pytest.approx(dev.mean(), abs=2e-3), (pair, row)
+            assert got["torso_deviation_max"]["value"] == pytest.approx(dev.max(), abs=2e-3), (pair, row)
+            assert got["hand_cosine"]["n"] == got["torso_deviation"]["n"] == motion.num_frames
+            if row == "Copy":
+                assert got["torso_deviation_max"]["value"] == 0.0  # Copy is the reference of the torso
+            else:
+                moved.append(got["torso_deviation_max"]["value"])
+        src_row = pair["rows"]["Source"]
+        assert src_row["hand_cosine"]["value"] == pytest.approx(1.0, abs=1e-6)
+        assert src_row["torso_deviation_max"]["value"] == 0.0
+    assert max(moved) > 0.01  # refinement moves the spine: the column is not a constant
+    # pooled: one pair a split, so each split holds its pair's values; the average is their mean
+    for key in ("hand_cosine", "torso_deviation", "torso_deviation_max"):
+        for row in ("Copy", "Copy+refine2"):
+            by_split = {p["split"]: p["rows"][row][key]["value"] for p in result["pairs"]}
+            for s in SPLITS:
+                assert result["splits"][s][row][key] == pytest.approx(by_split[s], rel=1e-6)
+            assert result["average"][row][key] == pytest.approx(np.mean(list(by_split.values())), rel=1e-6)
+    _check_table_matches(result, proc.stdout[proc.stdout.index("== "):proc.stdout.index("wrote ")])

@@ -55,6 +55,7 @@ class Posed:
 
     character: object
     joints: torch.Tensor  # (T, 22, 3)
+    global_rotations: torch.Tensor  # (T, 22, 3, 3)
     sensors: torch.Tensor  # (T, S, 3) sensor points
     valid: torch.Tensor  # (S,)
     penetration: torch.Tensor  # (T',) per-frame ratios on the sampled frames
@@ -64,17 +65,20 @@ class Posed:
 def pose(character, motion: Motion, geometry: MetricGeometry, penetration_stride: int) -> Posed:
     """``motion`` posed on ``character``: joints, metric-layout sensors, penetration on every
     ``penetration_stride``-th frame."""
-    from ..metrics import joint_positions, penetration, pose_vertices
+    from ..kinematics import forward_kinematics
+    from ..metrics import penetration, pose_vertices
     from ..sensors import pose_sensors
 
     g = geometry(character)
     R = rotation_6d_to_matrix(motion.rotations)
     root = motion.root
+    sk = character.skeleton
     with torch.no_grad():
-        joints = joint_positions(character, R, root)
+        global_rotations, joints = forward_kinematics(R, torch.as_tensor(root, dtype=torch.float32), sk.offsets,
+                                                      sk.parents)
         sensors = pose_sensors(g.sensors, g.sensor_weights, R[None], root[None], character.skeleton.offsets,
                                CANONICAL_PARENTS)[0, :, :, 0]
         sub = slice(None, None, max(1, int(penetration_stride)))
         verts = pose_vertices(character, R[sub], root[sub])
         ratio = penetration(verts, character.faces, character.parts, split=g.body_split).ratio
-    return Posed(character, joints, sensors, g.sensor_valid, ratio, float(motion.fps))
+    return Posed(character, joints, global_rotations, sensors, g.sensor_valid, ratio, float(motion.fps))

@@ -32,7 +32,8 @@ def _inputs(posed: Posed, src: Posed, gt_joints, geometry: MetricGeometry) -> Me
                         observers=geometry.hand_sensors, targets=geometry.body_sensors, valid_src=src.valid[None],
                         valid_tgt=posed.valid[None], radius_src=torch.tensor([float(src.character.arm_radius)]),
                         radius_tgt=torch.tensor([float(ch.arm_radius)]), penetration=posed.penetration[None],
-                        characters=[ch])
+                        characters=[ch], src_joints=src.joints[None], global_rotations=posed.global_rotations[None],
+                        copy_global_rotations=src.global_rotations[None])  # Copy's globals are the source's
 
 
 def _fed(metrics, inputs: MetricInputs) -> dict[str, ClipMetric]:

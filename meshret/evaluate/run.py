@@ -24,6 +24,10 @@ Columns (all at 30 fps): the recipe's ``metrics:`` (:mod:`meshret.metrics.inputs
   the body, averaged over frames, in percent; evaluated on every ``penetration_stride``-th frame
   (every 2nd by default) of the posed mesh to keep it fast.
 - ``jitter``: :func:`meshret.metrics.jitter`, mean joint acceleration over height, 1/s².
+- ``hand_cosine``, ``torso_deviation``, ``torso_deviation_max``: the posture metrics of
+  :mod:`meshret.metrics.posture` (the hand vectors' cosine with the source's; the hips' and spine's
+  global rotations from Copy's, degrees, mean and largest over frames). Source compares with itself
+  (1 and 0), Copy's torso deviation is 0 by construction.
 
 Aggregation (:mod:`.pairs`): within a split the pairs' metric states are merged (each pair's mean
 weighted by the joint-frames, contact pairs or frames it averages over); the ``average`` is the

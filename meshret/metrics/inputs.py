@@ -22,8 +22,10 @@ from torchmetrics import Metric
 from ..errors import ConfigError
 from ..registry import METRICS
 
-#: The metrics of a recipe without a ``metrics:`` node (the paper's Table 1 columns, plus Jitter).
-DEFAULT_METRICS: tuple[str, ...] = ("mse", "mse_lc", "contact_error", "penetration", "jitter")
+#: The metrics of a recipe without a ``metrics:`` node (the paper's Table 1 columns, plus Jitter and the
+#: posture metrics of :mod:`meshret.metrics.posture`).
+DEFAULT_METRICS: tuple[str, ...] = ("mse", "mse_lc", "contact_error", "penetration", "jitter", "hand_cosine",
+                                    "torso_deviation", "torso_deviation_max")
 
 
 @dataclass
@@ -44,6 +46,10 @@ class MetricInputs:
         vertices: (B, T', V, 3) posed target meshes (any frame subset), or None.
         characters: B target :class:`~meshret.Character` (for the meshes' faces and parts).
         penetration: (B, T') per-frame penetration ratios when already measured, or None.
+        src_joints: (B, T, J, 3) joint positions of the source clip on the source character, or None.
+        global_rotations: (B, T, J, 3, 3) global joint rotations of the retargeted clips, or None.
+        copy_global_rotations: (B, T, J, 3, 3) global rotations of Copy (the source's local rotations;
+            globals do not depend on the bone lengths, so the source clip's own), or None.
     """
 
     joints: torch.Tensor
@@ -62,6 +68,9 @@ class MetricInputs:
     vertices: torch.Tensor | None = None
     characters: list | None = None
     penetration: torch.Tensor | None = None
+    src_joints: torch.Tensor | None = None
+    global_rotations: torch.Tensor | None = None
+    copy_global_rotations: torch.Tensor | None = None
 
     def provides(self) -> set[str]:
         """The names of the inputs that are present."""
@@ -119,6 +128,27 @@ class ClipMetric(Metric):
         """What the mean is over (joint-frames, contact pairs, frames), summed across processes."""
         with self.sync_context(should_sync=True, should_unsync=True):
             return int(getattr(self, self.count_state))
+
+
+class PooledMean(ClipMetric):
+    """A :class:`ClipMetric` whose value is the mean of every value added (:meth:`add_values`): a float64
+    sum and a count, both summed across processes."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_state("value_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
+
+    def add_values(self, values: torch.Tensor) -> None:
+        """Add every element of ``values`` (any shape) to the mean."""
+        v = torch.as_tensor(values).detach().double().cpu()
+        self.value_sum += v.sum().to(self.value_sum.device)
+        self.count += v.numel()
+
+    def compute(self) -> torch.Tensor:
+        if self.count == 0:
+            return torch.tensor(0.0)
+        return (self.value_sum / self.count).float()
 
 
 def merged(metrics) -> Metric:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import torch
 
 from ..registry import METRICS
-from .inputs import ClipMetric, MetricInputs
+from .inputs import MetricInputs, PooledMean
 
 
 def joint_accelerations(positions: torch.Tensor, fps: float) -> torch.Tensor:
@@ -60,7 +60,7 @@ def rotation_jitter(global_rotations: torch.Tensor, fps: float = 30.0) -> torch.
 
 
 @METRICS.register("jitter")
-class Jitter(ClipMetric):
+class Jitter(PooledMean):
     """``update(positions, height, fps)`` with (*B, T, J, 3) global joint positions; mean over joints and frames."""
 
     is_differentiable = True
@@ -72,19 +72,10 @@ class Jitter(ClipMetric):
     def __init__(self, fps: float = 30.0, **kwargs):
         super().__init__(**kwargs)
         self.fps = fps
-        self.add_state("value_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
 
     def update(self, positions: torch.Tensor, height, fps: float | None = None) -> None:
-        v = jitter_values(torch.as_tensor(positions).detach().cpu(), torch.as_tensor(height).detach().cpu(),
-                          self.fps if fps is None else fps)
-        self.value_sum += v.double().sum().to(self.value_sum.device)
-        self.count += v.numel()
+        self.add_values(jitter_values(torch.as_tensor(positions).detach().cpu(), torch.as_tensor(height).detach().cpu(),
+                                      self.fps if fps is None else fps))
 
     def update_inputs(self, x: MetricInputs) -> None:
         self.update(x.joints, x.height, x.fps)
-
-    def compute(self) -> torch.Tensor:
-        if self.count == 0:
-            return torch.tensor(0.0)
-        return (self.value_sum / self.count).float()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 
 from ..registry import METRICS
-from .inputs import ClipMetric, MetricInputs
+from .inputs import MetricInputs, PooledMean
 
 
 def _heights(height, lead: tuple[int, ...]) -> torch.Tensor:
@@ -48,7 +48,7 @@ def joint_mse(pred: torch.Tensor, gt: torch.Tensor, height, local: bool = False)
 
 
 @METRICS.register("mse")
-class JointMSE(ClipMetric):
+class JointMSE(PooledMean):
     """MSE accumulated over clips.
 
     ``update(pred, gt, height)`` with (*B, T, J, 3) joint positions and the height (a number or
@@ -64,23 +64,14 @@ class JointMSE(ClipMetric):
     def __init__(self, local: bool = False, **kwargs):
         super().__init__(**kwargs)
         self.local = local
-        self.add_state("error_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
 
     def update(self, pred: torch.Tensor, gt: torch.Tensor, height) -> None:
-        e = joint_errors(torch.as_tensor(pred).detach().cpu(), torch.as_tensor(gt).detach().cpu(),
-                         torch.as_tensor(height).detach().cpu(), self.local)
-        self.error_sum += e.double().sum().to(self.error_sum.device)
-        self.count += e.numel()
+        self.add_values(joint_errors(torch.as_tensor(pred).detach().cpu(), torch.as_tensor(gt).detach().cpu(),
+                                     torch.as_tensor(height).detach().cpu(), self.local))
 
     def update_inputs(self, x: MetricInputs) -> None:
         keep = slice(None) if x.has_gt is None else torch.as_tensor(x.has_gt, dtype=torch.bool).cpu()
         self.update(x.joints[keep], x.joints_gt[keep], torch.as_tensor(x.height)[keep])
-
-    def compute(self) -> torch.Tensor:
-        if self.count == 0:
-            return torch.tensor(0.0)
-        return (self.error_sum / self.count).float()
 
 
 @METRICS.register("mse_lc")

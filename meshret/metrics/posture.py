@@ -12,6 +12,13 @@ Penetration, contacts and jitter are blind to a body folded forward: refinement 
   global rotations of the hips and spine joints (:data:`TORSO_JOINTS`) in the output and in Copy
   (the source's local rotations on the target, whose global torso orientation is the source's).
   Report its maximum and mean over frames: an upright source must stay upright.
+
+Registered in :data:`meshret.registry.METRICS` (the evaluation table's columns): ``hand_cosine``
+(:class:`HandDirectionCosine`, mean over frames), ``torso_deviation`` (:class:`TorsoDeviation`, mean over
+frames of the per-frame largest angle, degrees) and ``torso_deviation_max`` (:class:`TorsoDeviationMax`,
+the largest over frames). They read the source clip's joints on the source and the global rotations of
+the row and of Copy, which ``meshret evaluate`` provides and the task's validation does not (there
+they are left out).
 """
 
 from __future__ import annotations
@@ -19,7 +26,9 @@ from __future__ import annotations
 
 import torch
 
+from ..registry import METRICS
 from ..skeleton import JOINT_INDEX
+from .inputs import ClipMetric, MetricInputs, PooledMean
 
 #: Joints whose global orientation :func:`torso_deviation` compares with Copy's.
 TORSO_JOINTS: tuple[str, ...] = ("Hips", "Spine", "Spine1", "Spine2")
@@ -45,10 +54,14 @@ def hand_direction_cosine(source_joints: torch.Tensor, target_joints: torch.Tens
 
 
 def rotation_angle_deg(R1: torch.Tensor, R2: torch.Tensor) -> torch.Tensor:
-    """(..., 3, 3) rotations -> (...) the angle of ``R1 R2ᵀ`` in degrees."""
-    tr = (R1 * R2).sum((-1, -2))  # trace(R1 R2ᵀ)
-    cos = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0)
-    return torch.rad2deg(torch.acos(cos))
+    """(..., 3, 3) rotations -> (...) the angle of ``R1 R2ᵀ`` in degrees.
+
+    ``2 asin(|R1 − R2|_F / √8)``: exact for rotations (``|R1 − R2|_F² = 8 sin²(θ/2)``), 0 for equal
+    matrices and well conditioned at small angles, where ``acos((tr(R1 R2ᵀ) − 1) / 2)`` in float32 reads
+    a few hundredths of a degree for two copies of one rotation.
+    """
+    d = torch.linalg.matrix_norm(R1 - R2) / (8.0 ** 0.5)
+    return torch.rad2deg(2.0 * torch.asin(d.clamp(0.0, 1.0)))
 
 
 def torso_deviation(global_rot: torch.Tensor, copy_global_rot: torch.Tensor,
@@ -67,5 +80,56 @@ def posture_summary(source_joints, target_joints, global_rot, copy_global_rot) -
             "torso_dev_mean": float(dev.mean()) if dev.numel() else 0.0}
 
 
+class _FrameMean(PooledMean):
+    """The mean over frames of ``measure(*inputs)``, the inputs being the :class:`MetricInputs` fields
+    named in ``needs`` (in that order), giving (B, T)."""
+
+    measure = None
+
+    def update_inputs(self, x: MetricInputs) -> None:
+        self.add_values(self.measure(*(getattr(x, name) for name in self.needs)))
+
+
+@METRICS.register("hand_cosine")
+class HandDirectionCosine(_FrameMean):
+    """:func:`hand_direction_cosine_per_frame` of the row's joints against the source clip's, mean over frames."""
+
+    measure, needs, higher_is_better = staticmethod(hand_direction_cosine_per_frame), ("src_joints", "joints"), True
+    label, unit = "Hand cos", "cosine with the source (1: same)"
+
+
+@METRICS.register("torso_deviation")
+class TorsoDeviation(_FrameMean):
+    """:func:`torso_deviation` of the row's global rotations from Copy's, mean over frames (degrees)."""
+
+    measure, needs = staticmethod(torso_deviation), ("global_rotations", "copy_global_rotations")
+    label, unit, higher_is_better = "Torso dev", "degrees from Copy, mean over frames", False
+
+
+@METRICS.register("torso_deviation_max")
+class TorsoDeviationMax(ClipMetric):
+    """:func:`torso_deviation` of the row's global rotations from Copy's, the largest over frames (degrees)."""
+
+    higher_is_better = False
+    full_state_update = False
+    needs = ("global_rotations", "copy_global_rotations")
+    label, unit = "Torso dev max", "degrees from Copy, largest frame"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.add_state("value_max", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="max")
+        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update_inputs(self, x: MetricInputs) -> None:
+        v = torso_deviation(x.global_rotations, x.copy_global_rotations).detach().double().cpu()
+        if v.numel():
+            self.value_max = torch.maximum(self.value_max, v.max().to(self.value_max.device))
+        self.count += v.numel()
+
+    def compute(self) -> torch.Tensor:
+        return self.value_max.float()
+
+
 __all__ = ["TORSO_JOINTS", "hand_vectors", "hand_direction_cosine", "hand_direction_cosine_per_frame",
-           "rotation_angle_deg", "torso_deviation", "posture_summary"]
+           "rotation_angle_deg", "torso_deviation", "posture_summary", "HandDirectionCosine", "TorsoDeviation",
+           "TorsoDeviationMax"]

@@ -38,6 +38,6 @@ logger: {type: csv, mode: offline, project: meshret, group: null, name: null}
 checkpoint: {every_n_train_steps: 0, save_last: true, monitor: val/contact_error, mode: min}  # best + last.ckpt
 # registered metrics (METRICS): validation logs those it can feed (not penetration: no meshes there);
 # meshret evaluate's table columns, in this order
-metrics: [mse, mse_lc, contact_error, penetration, jitter]
+metrics: [mse, mse_lc, contact_error, penetration, jitter, hand_cosine, torso_deviation, torso_deviation_max]
 plugins: []
 threads: 0              # torch CPU threads (0: leave torch's default)
