@@ -194,10 +194,6 @@ class Retargeter:
         qw, rw = q[idx], root[idx]
         n, step = len(starts), max(1, int(self.window_batch))
         one = lambda d, k: {key: v.expand(k, *v.shape[1:]) for key, v in d.items()}  # noqa: E731
-        if hasattr(net, "frame_features") and hasattr(net, "temporal_head"):
-            # per-frame features of the whole clip once (in segments), only the temporal model per window
-            h = torch.cat([net.frame_features(*a, **kw) for a, kw in self._clip_network_inputs(q, root, src, tgt)], 1)[0]
-            return torch.cat([net.temporal_head(h[idx[i:i + step]], qw[i:i + step]) for i in range(0, n, step)])
         if type(net).forward is not MeshRetNet.forward or not getattr(net.dmi, "frame_local", False):
             return torch.cat([task.retarget(qw[i:i + step], rw[i:i + step], one(src, len(qw[i:i + step])),
                                             one(tgt, len(qw[i:i + step])))[0]["q"] for i in range(0, n, step)])
@@ -211,13 +207,6 @@ class Retargeter:
             outs.append(net.transformer(h_field[idx[i:i + step]], h_geo_tgt.expand(k, -1), h_motion,
                                         h_geo_src.expand(k, -1), qi))
         return torch.cat(outs)
-
-    def _clip_network_inputs(self, q, root, src: dict, tgt: dict):
-        """The network's inputs (``task.network_inputs``) for the clip, in pieces of :attr:`segment` frames."""
-        for a in range(0, q.shape[0], max(1, int(self.segment))):
-            args, kwargs, *_ = self.task.network_inputs(q[None, a:a + self.segment], root[None, a:a + self.segment],
-                                                        src, tgt)
-            yield args, kwargs
 
     def _clip_field_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
         """(T, d) DMI features of the whole clip (what ``task.retarget`` feeds the DMI encoder, per frame),

@@ -109,12 +109,6 @@ class MeshRetTask(L.LightningModule):
     # -- the forward pass -----------------------------------------------------------------------------
     def retarget(self, q_src, root_src, src: dict, tgt: dict):
         """Q̂_B for a batch. Returns the network output and the source field pieces."""
-        args, kwargs, posed_src, selection, field_src = self.network_inputs(q_src, root_src, src, tgt)
-        return self.net(*args, **kwargs), posed_src, selection, field_src
-
-    def network_inputs(self, q_src, root_src, src: dict, tgt: dict):
-        """What the network reads for a batch: ``(args, kwargs, posed_src, selection, field_src)``, the
-        network called as ``net(*args, **kwargs)`` (frames are independent in all of it)."""
         R_src = rotation_6d_to_matrix(q_src)
         posed_src = pose_sensors(src["sensors"], src["sensor_weights"], R_src, root_src, src["offsets"], CANONICAL_PARENTS)
         selection = self.field.select(posed_src, src["sensor_valid"], self.parts)
@@ -124,9 +118,10 @@ class MeshRetTask(L.LightningModule):
             field_src = self.field.clean_source(field_src, posed_src, src["arm_radius"])
         extra = self.copy_pose_inputs(q_src, R_src, root_src, src, tgt, posed_src, selection) \
             if getattr(self.net, "reads_copy_pose", False) else {}
-        args = (q_src, root_src, field_src, src["sensors"], src["sensor_valid"], tgt["sensors"], tgt["sensor_valid"],
-                self.coords, self.parts, src["height"], tgt["height"], src["hip_height"], tgt["hip_height"])
-        return args, extra, posed_src, selection, field_src
+        out = self.net(q_src, root_src, field_src, src["sensors"], src["sensor_valid"], tgt["sensors"],
+                       tgt["sensor_valid"], self.coords, self.parts, src["height"], tgt["height"], src["hip_height"],
+                       tgt["hip_height"], **extra)
+        return out, posed_src, selection, field_src
 
     def copy_pose_inputs(self, q_src, R_src, root_src, src: dict, tgt: dict, posed_src, selection) -> dict:
         """What a network that corrects Copy reads (``reads_copy_pose``): Copy's posed target sensors and

@@ -46,15 +46,12 @@ def tiny_retargeter(recipe: str, seed: int = 0) -> Retargeter:
     from meshret.task import MeshRetTask
 
     torch.manual_seed(seed)
-    overrides = TINY if recipe != "pretrained" else ["model.d_model=16", "model.layers=1", "model.heads=2",
-                                                     "model.ff=16", "field.L=4"]
-    task = MeshRetTask(to_plain(load_recipe(recipe, overrides)))
-    head = task.net.head if hasattr(task.net, "head") else task.net.transformer.head
-    torch.nn.init.normal_(head.weight, std=0.05)  # zero-initialised: would be Copy
+    task = MeshRetTask(to_plain(load_recipe(recipe, TINY)))
+    torch.nn.init.normal_(task.net.transformer.head.weight, std=0.05)  # zero-initialised: would be Copy
     return Retargeter(task, window=8, overlap=3)
 
 
-@pytest.mark.parametrize("recipe", ["meshret", "meshret_clean", "pretrained"])
+@pytest.mark.parametrize("recipe", ["meshret", "meshret_clean"])
 def test_batched_windows_equal_the_windowed_path(pair_bank, recipe):
     r = tiny_retargeter(recipe)
     r.segment = 7  # the clip's field in pieces that do not line up with the windows

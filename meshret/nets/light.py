@@ -184,11 +184,27 @@ class LightRetargeterNet(nn.Module):
             geo[g], valid[g], obs[g], tgt[g] = f, ok, a.observers, a.targets
         return geo, valid, obs, tgt
 
-    def frame_features(self, q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords,
-                       parts, height_src, height_tgt, hip_src, hip_tgt, *, posed_src, posed_copy, field_copy,
-                       joints_src, joints_copy, hips_rotation, radius_src, radius_tgt) -> torch.Tensor:
-        """(B, T, d_model) per-frame features (arguments as :meth:`forward`): every frame on its own, so a
-        clip's features can be computed once and windowed afterwards (``Retargeter``'s batched path)."""
+    def forward(self, q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords, parts,
+                height_src, height_tgt, hip_src, hip_tgt, *, posed_src, posed_copy, field_copy, joints_src,
+                joints_copy, hips_rotation, radius_src, radius_tgt) -> dict[str, torch.Tensor]:
+        """Arm-corrected rotations.
+
+        Args:
+            q_src: (B, T, 22, 6) source local rotations; root_src (B, T, 3) cm.
+            field_src, field_copy: the source's and the Copy pose's fields on the same pairs
+                ({group: GroupField}, vectors (B, T, K, M, 3) cm).
+            posed_src, posed_copy: (B, T, S, 4, 3) posed sensors of the source and of Copy on the target.
+            joints_src, joints_copy: (B, T, 22, 3) global joint positions, cm; hips_rotation (B, T, 3, 3)
+                (the same for both: Copy keeps the root's rotation).
+            height_src, height_tgt, hip_src, hip_tgt, radius_src, radius_tgt: (B,) cm.
+            The remaining arguments are the paper network's and are not read.
+
+        Returns:
+            ``{"q": (B, T, 22, 6), "root": (B, T, 3)}``; ``root`` is the Copy root (see
+            :func:`~meshret.nets.retargeter.retarget_root`).
+        """
+        from .retargeter import retarget_root
+
         B, T = q_src.shape[:2]
         geo, valid, obs, tgt = self.pair_features(field_src, field_copy, posed_src, posed_copy, height_src,
                                                   height_tgt, radius_src, radius_tgt)
@@ -198,36 +214,8 @@ class LightRetargeterNet(nn.Module):
                           hips_frame_positions(joints_src, hips_rotation, height_src).flatten(2),
                           hips_frame_positions(joints_copy, hips_rotation, height_tgt).flatten(2),
                           ratio[:, None].expand(B, T, 2)], -1)
-        return self.mix(torch.cat([h_pairs, self.pose(pose)], -1))
-
-    def temporal_head(self, h: torch.Tensor, q_src: torch.Tensor) -> torch.Tensor:
-        """(B, W, d_model) a window's frame features and (B, W, 22, 6) its source rotations -> (B, W, 22, 6)
-        the arm-corrected rotations (positions are encoded within the window)."""
-        B, T = q_src.shape[:2]
+        h = self.mix(torch.cat([h_pairs, self.pose(pose)], -1))
         h = h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None]
         delta = self.head(self.temporal(h)).reshape(B, T, len(ARM_JOINTS), 6)
-        return q_src.index_add(2, self.arm_joints, delta)
-
-    def forward(self, q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords, parts,
-                height_src, height_tgt, hip_src, hip_tgt, **copy_pose) -> dict[str, torch.Tensor]:
-        """Arm-corrected rotations.
-
-        Args:
-            q_src: (B, T, 22, 6) source local rotations; root_src (B, T, 3) cm.
-            field_src: the source's field ({group: GroupField}, vectors (B, T, K, M, 3) cm).
-            height_src, height_tgt, hip_src, hip_tgt: (B,) cm.
-            copy_pose: what ``MeshRetTask.copy_pose_inputs`` gives (``reads_copy_pose``): ``posed_src``,
-                ``posed_copy`` (B, T, S, 4, 3) posed sensors of the source and of Copy on the target;
-                ``field_copy`` the Copy pose's field on the same pairs; ``joints_src``, ``joints_copy``
-                (B, T, 22, 3) cm; ``hips_rotation`` (B, T, 3, 3); ``radius_src``, ``radius_tgt`` (B,) cm.
-            The remaining arguments are the paper network's and are not read.
-
-        Returns:
-            ``{"q": (B, T, 22, 6), "root": (B, T, 3)}``; ``root`` is the Copy root (see
-            :func:`~meshret.nets.retargeter.retarget_root`).
-        """
-        from .retargeter import retarget_root
-
-        h = self.frame_features(q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords,
-                                parts, height_src, height_tgt, hip_src, hip_tgt, **copy_pose)
-        return {"q": self.temporal_head(h, q_src), "root": retarget_root(root_src, hip_src, hip_tgt)}
+        q = q_src.index_add(2, self.arm_joints, delta)
+        return {"q": q, "root": retarget_root(root_src, hip_src, hip_tgt)}
