@@ -1,35 +1,39 @@
-"""Arm placement: the network's output stage that puts the hands on the contacts and the arms out of the body.
+"""Arm placement: an output stage that puts the hands on the source's contacts and the arms out of the body.
 
 The light network (:mod:`meshret.nets.light`) predicts a smooth residual on the arm joints; trained on
 this CPU for two hours it keeps the arms near Copy (held-out penetration 0.95× Copy, contact error
-1.46×, issue 14). Where a hand must go and where an arm must not be are geometry, not a pattern to
-learn from a few hundred clips: this stage computes both from the characters' sensors and surface
-samples, per frame, and moves the arms there with an analytic two-bone solve. It has no weights; its
-inputs are the network's pose, so a checkpoint trained without it still loads, and it is differentiable
-(a loss can train the network through it).
+1.46×, issue 14). Where a hand must go and where an arm must not be are geometry, not a pattern to learn
+from a few hundred clips: this stage computes both from the characters' sensors, surface samples and
+body signed-distance grid, per frame, and moves the arms there with an analytic two-bone solve. It has
+no weights and reads the network's pose (or Copy's), so any checkpoint can use it; it is differentiable
+in the pose (a loss could train a network through it; the bundled one was not).
 
-Per frame and side (left, right), on the target posed with the network's rotations:
+Per frame and side (left, right), on the target posed with the incoming rotations:
 
-1. **Contact transfer** (the DMI field's idea for the near pairs). A hand sensor ``k`` within
+1. **Contact transfer** (the DMI field's idea, for the near pairs only). A hand sensor ``k`` within
    ``reach`` arm radii of a body sensor ``l`` on the source has the offset ``o = F_l^A (p_k − p_l)`` in
-   ``l``'s tangent frame ``F = [n; t; b]``, its normal part clipped at 0 (a source hand sunk into its
-   own body is put on the surface). On the target it should sit at ``p̂ = q_l + (F_l^B)ᵀ o · R_B / R_A``
-   (the same place on the same semantic sensor, scaled by the arm radii as the Contact Error is).
-   The hand's displacement is the weighted mean of ``p̂ − p_k`` over the pairs, weights
-   ``w = clamp(reach − a, 0, 1)`` with ``a = ‖p_k − p_l‖ / R_A`` (1 for every pair the metric counts as a
-   contact, fading to 0 one radius beyond), and the hand moves by that times ``α = max w``.
-2. **Push-out.** Arm surface samples (:mod:`meshret.sensors.samples`) behind the tangent plane of
-   their nearest body sample (within ``4 R_B``) are pushed along its normal to ``margin`` cm outside.
-   The upper arm's pushes move the elbow (divided by the sample's fraction along the bone), the
-   forearm's and the hand's move the wrist (not while the hand holds a contact: ``1 − α``). Each
-   segment's displacement is the push-weighted mean of its samples' pushes (the deepest dominate).
-3. **Two-bone solve.** The wrist goes to ``W + Δ_W`` (bone lengths kept; out of reach it stops at the
-   reach), the elbow turns about the shoulder–wrist axis towards ``E + Δ_E``; the upper arm's and the
+   ``l``'s tangent frame ``F = [n; t; b]``, scaled by ``R_B / R_A``, its normal part at least
+   ``contact_margin`` arm radii (a source hand sunk into its own body is put just above the surface).
+   On the target it should sit at ``p̂ = q_l + (F_l^B)ᵀ o``: the same place on the same semantic sensor,
+   at the distance the Contact Error compares. The hand's displacement is the weighted mean of
+   ``p̂ − p_k`` over the pairs, weights ``w = clamp(reach − a, 0, 1)`` with ``a = ‖p_k − p_l‖ / R_A``
+   (1 for every pair the metric counts as a contact, fading to 0 one radius beyond); the hand moves by
+   that times ``α = max w``.
+2. **Push-out.** Arm surface samples (:mod:`meshret.sensors.samples`) inside the body's signed-distance
+   grid (:mod:`meshret.body_sdf`; without one, behind the tangent plane of the nearest body sample) are
+   pushed along the field's gradient to ``margin`` cm outside, at most ``max_push`` arm radii a pass.
+   The upper arm's pushes turn the arm about the shoulder (divided by the sample's fraction along the
+   bone), the forearm's and the hand's move the wrist (``contact_push`` of it while the hand holds a
+   contact). Each segment's displacement is the push-weighted mean of its samples' (the deepest dominate).
+3. **Two-bone solve.** The wrist goes to its goal (bone lengths kept; out of reach it stops at the
+   reach), the elbow turns about the shoulder–wrist axis towards its hint; the upper arm's and the
    forearm's global rotations change by the rotation that takes their (bone, hinge) frames to the new
-   ones, and the hand keeps its global orientation. Shoulders (clavicles), spine and legs are untouched.
+   ones, and the hand keeps its global orientation. Clavicles, spine, head and legs are untouched: the
+   torso's orientation is the incoming one exactly.
 
-The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds no jitter,
-and the stage runs ``passes`` times (each pass re-poses the arms it moved).
+The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
+jitter, and the stage runs ``passes`` times (each pass re-poses what it moved). Measured on the held-out
+real pairs (README, "Arm placement"): contact error falls well below Copy's, penetration stays near it.
 
 Shapes: see :func:`place_arms`. Units: cm.
 """
@@ -58,11 +62,11 @@ class PlacementOptions:
     reach: float = 3.0  #: arm radii: source pairs nearer than this pull the hand (weight 1 up to reach − 1)
     margin: float = 0.5  #: cm the pushed arm samples keep outside the body
     push_reach: float = 4.0  #: arm radii: an arm sample this far from every body sample is outside
-    sigma: float = 3.0  #: frames, the temporal Gaussian on the displacements (0: none)
+    sigma: float = 5.0  #: frames, the temporal Gaussian on the displacements (0: none)
     passes: int = 2  #: solve, re-pose, solve
     contact: bool = True
     push: bool = True
-    contact_margin: float = 0.0  #: arm radii: the transferred hand offsets' normal part is at least this
+    contact_margin: float = 0.4  #: arm radii: the transferred hand offsets' normal part is at least this
     contact_push: float = 1.0  #: share of the wrist's push-out kept while the hand holds a contact
     contact_passes: int = 2  #: the first passes place the hands on the contacts; the rest only push out
     max_push: float = 0.5  #: arm radii: the most a pass's push-out moves an elbow or a wrist
