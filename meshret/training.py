@@ -91,14 +91,29 @@ def make_checkpoint_callback(dirpath: Path, every_n_batches: int, save_last: boo
                            filename="{epoch}-{batch}")
 
 
+def _samplers(loader) -> list:
+    """The samplers of a DataLoader that Lightning would call ``set_epoch`` on (``sampler`` and
+    ``batch_sampler.sampler``), each once."""
+    found = {}
+    for s in (getattr(loader, "sampler", None), getattr(getattr(loader, "batch_sampler", None), "sampler", None)):
+        if s is not None and callable(getattr(s, "set_epoch", None)):
+            found[id(s)] = s
+    return list(found.values())
+
+
 class ResumableLoader:
     """A training DataLoader that resumes mid-epoch in the same data order (Lightning's ``state_dict`` /
     ``load_state_dict`` loader interface).
 
     The state is the number of batches the epoch has *trained* (set by :func:`make_resume_callback`, not
-    the batches drawn: Lightning draws one ahead). On resume the first ``n`` batches of the epoch are drawn
-    and dropped, so the run goes on with batch ``n + 1`` of the same order; every other attribute (sampler,
-    batch size, dataset) is the wrapped loader's.
+    the batches drawn: Lightning draws one ahead) and the sampler's epoch. On resume the sampler is put
+    back in that epoch and the first ``n`` batches of the epoch are drawn and dropped, so the run goes on
+    with batch ``n + 1`` of the same order; every other attribute (sampler, batch size, dataset) is the
+    wrapped loader's.
+
+    The epoch has to travel in the state: Lightning loads it and draws the resumed epoch's first batch
+    (its one-batch prefetch) *before* it calls ``set_epoch``, so an epoch-dependent sampler such as
+    :class:`~meshret.data.datamodule.EpochWindowSampler` would otherwise hand out epoch 0's order.
     """
 
     def __init__(self, loader):
@@ -122,12 +137,19 @@ class ResumableLoader:
         return getattr(self.loader, name)
 
     def state_dict(self) -> dict:
-        return {"trained_in_epoch": int(self.trained)}
+        epochs = [int(s.epoch) for s in _samplers(self.loader) if isinstance(getattr(s, "epoch", None), int)]
+        out = {"trained_in_epoch": int(self.trained)}
+        if epochs:
+            out["sampler_epoch"] = epochs[0]
+        return out
 
     def load_state_dict(self, state: dict) -> None:
         n = int(state.get("trained_in_epoch", 0))
         self._skip = n if 0 < n < len(self.loader) else 0
         self.trained = self._skip
+        if self._skip and "sampler_epoch" in state:  # mid-epoch: the order of the epoch that was running
+            for s in _samplers(self.loader):
+                s.set_epoch(int(state["sampler_epoch"]))
 
 
 def make_resume_callback():

@@ -76,8 +76,6 @@ def _rows(path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known bug: with the per-epoch windows of EpochWindowSampler, the first batch "
-                   "after a mid-epoch resume differs from the uninterrupted run's (issue 18, left open)")
 def test_sigkill_then_resume_keeps_order_rows_and_names(tiny_data_root, tmp_path):
     (tmp_path / "batchlog.py").write_text(PLUGIN)
     runs = tmp_path / "runs"
@@ -127,6 +125,55 @@ def test_sigkill_then_resume_keeps_order_rows_and_names(tiny_data_root, tmp_path
     assert strip(kept) == strip(rows_before)  # the earlier rows are kept as they were
     assert {int(r["step"]) for r in rows} == set(range(BATCHES))
     assert (runs / "killed" / "recipe.yaml").read_text() == recipe_before
+
+
+class _Indices(torch.utils.data.Dataset):
+    def __len__(self):
+        return 8
+
+    def __getitem__(self, k):
+        return torch.tensor(int(k))
+
+
+def _toy_fit(ckpt_dir, seen, ckpt=None):
+    """Three epochs of four batches of an :class:`EpochWindowSampler` (item k = window k % 8 of epoch
+    k // 8) through meshret's ResumableLoader, its batch-count callback and batch checkpoint every batch."""
+    import lightning as L
+    from torch.utils.data import DataLoader
+
+    from meshret.data.datamodule import EpochWindowSampler
+    from meshret.training import ResumableLoader, make_checkpoint_callback, make_resume_callback
+
+    class Toy(L.LightningModule):
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Linear(1, 1)
+
+        def training_step(self, batch, batch_idx):
+            seen.append(batch.tolist())
+            return self.w(batch.float()[:, None]).sum()
+
+        def configure_optimizers(self):
+            return torch.optim.SGD(self.parameters(), lr=0.0)
+
+    loader = ResumableLoader(DataLoader(_Indices(), batch_size=2, sampler=EpochWindowSampler(8)))
+    trainer = L.Trainer(max_epochs=3, logger=False, enable_progress_bar=False, enable_model_summary=False,
+                        callbacks=[make_resume_callback(), make_checkpoint_callback(ckpt_dir, 1, True)],
+                        use_distributed_sampler=False, num_sanity_val_steps=0, enable_checkpointing=True)
+    trainer.fit(Toy(), train_dataloaders=loader, ckpt_path=ckpt)
+
+
+def test_resume_from_any_batch_continues_the_epoch_window_order(tmp_path):
+    """Fast check of the loader/sampler pair the SIGKILL test exercises end to end: a resume from the
+    checkpoint after any batch (mid-epoch in the first or a later epoch, or at an epoch's end) goes on
+    with exactly the batches the uninterrupted run trained next. The truth is the sampler's formula."""
+    ref = []
+    _toy_fit(tmp_path / "ref", ref)
+    assert ref == [[k, k + 1] for k in range(0, 24, 2)]  # epoch e's windows are 8e..8e+7, in order
+    for n in (2, 4, 5, 7, 9, 11):
+        got = []
+        _toy_fit(tmp_path / f"r{n}", got, str(tmp_path / "ref" / f"epoch={(n - 1) // 4}-batch={n}.ckpt"))
+        assert got == ref[n:], f"resumed after batch {n}"
 
 
 def test_resume_with_another_architecture_fails_before_touching_the_run(tiny_data_root, tmp_path, capsys):
