@@ -27,7 +27,7 @@ PRETRAINED_WEIGHTS = Path(__file__).resolve().parent / "weights" / "pretrained.p
 
 def load_checkpoint(path) -> dict:
     """Read a meshret checkpoint (plain containers); fail clearly on anything else."""
-    from .task import CHECKPOINT_FORMAT
+    from .inference import CHECKPOINT_FORMAT
 
     path = Path(path)
     if not path.exists():
@@ -65,7 +65,8 @@ class Retargeter:
     """Retarget motions between characters.
 
     Args:
-        task: a trained :class:`meshret.task.MeshRetTask`, or None for Copy (optimisation only).
+        task: a trained network with a task's inference interface (a :class:`meshret.inference.RetargetNetwork`
+            or a :class:`meshret.task.MeshRetTask`), or None for Copy (optimisation only).
         window: frames per network window at 30 fps (the training window by default).
         overlap: frames shared by consecutive windows (cross-faded).
     """
@@ -84,12 +85,14 @@ class Retargeter:
 
     @classmethod
     def from_checkpoint(cls, path, **kwargs) -> "Retargeter":
-        from .task import MeshRetTask
+        """The network of a ``meshret fit`` checkpoint (or exported weights), as a
+        :class:`~meshret.inference.RetargetNetwork`: inference imports no Lightning."""
+        from .inference import RetargetNetwork
 
         data = load_checkpoint(path)
-        task = MeshRetTask(data["meshret"]["recipe"])
+        task = RetargetNetwork(data["meshret"]["recipe"])
         try:
-            task.load_state_dict(data["state_dict"])
+            task.load_task_weights(data["state_dict"])
         except RuntimeError as exc:
             raise CheckpointError(f"{path}: weights do not fit the recipe's network ({str(exc).splitlines()[0]})") from exc
         return cls(task, **kwargs)

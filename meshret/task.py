@@ -25,12 +25,13 @@ from .kinematics import forward_kinematics
 from .losses import LossSet
 from .losses.adversarial import discriminator_loss
 from .metrics.inputs import MetricInputs, build_metrics, merged
-from .registry import DISCRIMINATORS, ENCODERS, FIELDS, SENSOR_LAYOUTS
+from .inference import CHECKPOINT_FORMAT, build_field, build_layout, build_net, copy_pose_inputs, forward_pass
+from .registry import DISCRIMINATORS
 from .rotations import rotation_6d_to_matrix
 from .sensors import pose_sensors
 from .skeleton import CANONICAL_PARENTS
 
-CHECKPOINT_FORMAT = 1
+__all__ = ["CHECKPOINT_FORMAT", "MeshRetTask"]
 
 
 def _geometry(bank: CharacterBank, idx: torch.Tensor, device) -> dict:
@@ -52,7 +53,7 @@ class MeshRetTask(L.LightningModule):
         self.save_hyperparameters({"recipe": recipe})
         self.automatic_optimization = False
         self.bank = bank
-        self.layout = SENSOR_LAYOUTS.build(recipe.get("layout", "paper"), path="layout")
+        self.layout = build_layout(recipe)
         self.configure_field()
         self.configure_models()
         self.configure_losses()
@@ -62,13 +63,10 @@ class MeshRetTask(L.LightningModule):
 
     # -- template hooks -------------------------------------------------------------------------------
     def configure_field(self) -> None:
-        self.field = FIELDS.build(self.recipe["field"], path="field", layout=self.layout)
+        self.field = build_field(self.recipe, self.layout)
 
     def configure_models(self) -> None:
-        node = dict(self.recipe["model"])
-        node.setdefault("field_dim", self.field.dim)
-        node.setdefault("groups", list(self.field.groups))
-        self.net = ENCODERS.build(node, path="model")
+        self.net = build_net(self.recipe, self.field)
         self.disc = DISCRIMINATORS.build(self.recipe["discriminator"], path="discriminator")
 
     def configure_losses(self) -> None:
@@ -108,37 +106,13 @@ class MeshRetTask(L.LightningModule):
 
     # -- the forward pass -----------------------------------------------------------------------------
     def retarget(self, q_src, root_src, src: dict, tgt: dict):
-        """Q̂_B for a batch. Returns the network output and the source field pieces."""
-        R_src = rotation_6d_to_matrix(q_src)
-        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], R_src, root_src, src["offsets"], CANONICAL_PARENTS)
-        selection = self.field.select(posed_src, src["sensor_valid"], self.parts)
-        field_src = self.field.compute(posed_src, selection, src["sensor_valid"], tgt["sensor_valid"], self.coords,
-                                       height=src["height"])
-        if hasattr(self.field, "clean_source"):
-            field_src = self.field.clean_source(field_src, posed_src, src["arm_radius"])
-        extra = self.copy_pose_inputs(q_src, R_src, root_src, src, tgt, posed_src, selection) \
-            if getattr(self.net, "reads_copy_pose", False) else {}
-        out = self.net(q_src, root_src, field_src, src["sensors"], src["sensor_valid"], tgt["sensors"],
-                       tgt["sensor_valid"], self.coords, self.parts, src["height"], tgt["height"], src["hip_height"],
-                       tgt["hip_height"], **extra)
-        return out, posed_src, selection, field_src
+        """Q̂_B for a batch. Returns the network output and the source field pieces
+        (:func:`meshret.inference.forward_pass`)."""
+        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt)
 
     def copy_pose_inputs(self, q_src, R_src, root_src, src: dict, tgt: dict, posed_src, selection) -> dict:
-        """What a network that corrects Copy reads (``reads_copy_pose``): Copy's posed target sensors and
-        their field on the source's pairs, both characters' joint positions and the hips' rotation."""
-        from .kinematics import forward_kinematics
-        from .nets.retargeter import retarget_root
-
-        root_copy = retarget_root(root_src, src["hip_height"], tgt["hip_height"])
-        posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_src, root_copy, tgt["offsets"],
-                                  CANONICAL_PARENTS)
-        field_copy = self.field.compute(posed_copy, selection, tgt["sensor_valid"], src["sensor_valid"], self.coords,
-                                        height=tgt["height"])
-        g_src, j_src = forward_kinematics(R_src, root_src, src["offsets"][:, None], CANONICAL_PARENTS)
-        _, j_copy = forward_kinematics(R_src, root_copy, tgt["offsets"][:, None], CANONICAL_PARENTS)
-        return {"posed_src": posed_src, "posed_copy": posed_copy, "field_copy": field_copy, "joints_src": j_src,
-                "joints_copy": j_copy, "hips_rotation": g_src[:, :, 0], "radius_src": src["arm_radius"],
-                "radius_tgt": tgt["arm_radius"]}
+        """What a network that corrects Copy reads (:func:`meshret.inference.copy_pose_inputs`)."""
+        return copy_pose_inputs(self.field, self.coords, R_src, root_src, src, tgt, posed_src, selection)
 
     def loss_context(self, batch) -> dict:
         dev = batch["q_src"].device

@@ -31,10 +31,20 @@ def procedural_batch(tiny_data_root):
 
 
 def test_bundled_network_beats_copy_on_a_procedural_batch(procedural_batch):
-    from meshret.retarget import Retargeter
+    from meshret.retarget import Retargeter, load_checkpoint
+    from meshret.task import MeshRetTask
 
     dm, batch = procedural_batch
-    task = Retargeter.pretrained().task
+    data = load_checkpoint(PRETRAINED_WEIGHTS)
+    task = MeshRetTask(data["meshret"]["recipe"])
+    task.load_state_dict(data["state_dict"])
+    task.eval()
+    # the Lightning-free network `meshret retarget` runs holds the same weights
+    inference = Retargeter.pretrained().task
+    assert type(inference).__name__ == "RetargetNetwork"
+    own = inference.net.state_dict()
+    assert own.keys() == task.net.state_dict().keys()
+    assert all(torch.equal(own[k], v) for k, v in task.net.state_dict().items())
     task.bank = dm.bank
     task.attach_characters(dm.library.characters[n] for n in dm.bank.names)
     with torch.no_grad():
