@@ -7,9 +7,11 @@ A plugin is an installed distribution that declares, in its ``pyproject.toml``::
 
 The entry point's value is a module; importing it registers components in the registries of
 :mod:`meshret.registry` (``SENSOR_LAYOUTS.register(...)``, ``LOSSES.register(...)``, ...). This module
-owns the loading: importing it hands :func:`load_all` to :func:`meshret.registry.on_first_use`, so the
-first lookup in any registry imports the built-in component modules (:data:`BUILTIN_MODULES`), then
-the plugins (:func:`autoload`); ``import meshret`` imports this module. Each import runs inside
+owns the loading: importing it hands loaders to :func:`meshret.registry.on_first_use`, so the first
+lookup in a registry imports that registry's built-in component modules (:data:`BUILTIN_MODULES`:
+building a network does not import the metrics' torchmetrics), and the first lookup in any registry
+loads the plugins (:func:`autoload`) after *all* the built-in modules when any plugin is installed (so
+a plugin cannot claim a built-in name); ``import meshret`` imports this module. Each import runs inside
 ``registry.origin(<distribution name>)``, so ``meshret components`` shows where a component came from.
 A value ``module:function`` is also accepted: the module is imported and ``function()`` called.
 
@@ -35,9 +37,13 @@ from .errors import ConfigError
 
 ENTRY_POINT_GROUP = "meshret.plugins"
 DISABLE_ENV = "MESHRET_NO_PLUGINS"
-#: The modules whose import registers the built-in components.
-BUILTIN_MODULES = ("meshret.sensors", "meshret.fields", "meshret.nets", "meshret.losses", "meshret.data.library",
-                   "meshret.metrics")
+#: The modules whose import registers the built-in components, by the kind of registry they fill.
+BUILTIN_MODULES_BY_KIND = {"sensor layout": ("meshret.sensors",), "field": ("meshret.fields",),
+                           "encoder": ("meshret.nets",), "discriminator": ("meshret.nets",),
+                           "loss": ("meshret.losses",), "dataset": ("meshret.data.library",),
+                           "metric": ("meshret.metrics",)}
+#: All of them, in load order.
+BUILTIN_MODULES = tuple(dict.fromkeys(m for ms in BUILTIN_MODULES_BY_KIND.values() for m in ms))
 
 
 class PluginWarning(UserWarning):
@@ -165,6 +171,23 @@ def load_all() -> None:
     autoload()
 
 
+def _load_builtin(kind: str) -> None:
+    for mod in BUILTIN_MODULES_BY_KIND[kind]:
+        importlib.import_module(mod)
+
+
+def _load_plugins() -> None:
+    """Before the first lookup in any registry: with plugins installed, everything (:func:`load_all`)."""
+    if disabled() or _AUTOLOADED[0]:
+        return
+    try:
+        installed = bool(entry_points())
+    except Exception:  # pragma: no cover - broken environment metadata: autoload says so
+        installed = True
+    if installed:
+        load_all()
+
+
 def import_module_plugins(modules) -> list[PluginInfo]:
     """Import a recipe's ``plugins: [module, ...]``, each attributed to ``plugins: <module>``.
 
@@ -204,4 +227,6 @@ def failed() -> list[PluginInfo]:
     return list(FAILED)
 
 
-registry.on_first_use(load_all)
+for _kind in BUILTIN_MODULES_BY_KIND:
+    registry.on_first_use(lambda kind=_kind: _load_builtin(kind), kinds=(_kind,))
+registry.on_first_use(_load_plugins)

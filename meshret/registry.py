@@ -6,8 +6,9 @@ that gives the key path and the near-miss names. Each registration remembers whe
 (``built-in`` or the plugin that added it), for ``meshret components``.
 
 The registry knows nothing of where components come from: a loader added with
-:func:`on_first_use` runs once, before the first lookup in any registry (:mod:`meshret.plugins`
-adds the one that imports the built-in component modules and the entry-point plugins).
+:func:`on_first_use` runs once, before the first lookup in any registry or in the registries of the
+kinds it names (:mod:`meshret.plugins` adds one per kind that imports that kind's built-in component
+modules, and one that loads the entry-point plugins).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ class Registry:
         return deco
 
     def get(self, name: str, *, path: str = "type") -> Callable:
-        _first_use()
+        _first_use(self.kind)
         if name not in self._items:
             raise ConfigError(
                 f"{path}: unknown {self.kind} {name!r}{near_misses(name, self._items)} "
@@ -60,11 +61,11 @@ class Registry:
         return self._origin[name]
 
     def names(self) -> list[str]:
-        _first_use()
+        _first_use(self.kind)
         return sorted(self._items)
 
     def __contains__(self, name: str) -> bool:
-        _first_use()
+        _first_use(self.kind)
         return name in self._items
 
     def build(self, node: Any, *, path: str = "", **extra) -> Any:
@@ -114,24 +115,37 @@ def _to_plain(node):
     return node
 
 
-_LOADERS: list[Callable[[], None]] = []
-_LOADED = [False]
+_LOADERS: list[tuple[Callable[[], None], frozenset | None]] = []
+_USED: set[str] = set()  # the kinds of the registries looked up so far
+_RUN: set[int] = set()  # the loaders that ran (by their index in _LOADERS)
 
 
-def on_first_use(loader: Callable[[], None]) -> Callable[[], None]:
-    """Run ``loader()`` once before the first lookup in any registry (at once if that has happened)."""
-    _LOADERS.append(loader)
-    if _LOADED[0]:
-        loader()
+def on_first_use(loader: Callable[[], None], kinds=None) -> Callable[[], None]:
+    """Run ``loader()`` once before the first lookup in a registry of one of ``kinds`` (registry kinds such
+    as ``"metric"``; None: any registry), at once if such a lookup has happened.
+
+    Per-kind loaders keep a command from importing what it never looks up (the metrics' torchmetrics,
+    the losses) just because it builds a network."""
+    _LOADERS.append((loader, None if kinds is None else frozenset(kinds)))
+    if _USED and (kinds is None or _USED & set(kinds)):
+        _run(len(_LOADERS) - 1)
     return loader
 
 
-def _first_use() -> None:
-    if _LOADED[0]:
+def _run(i: int) -> None:
+    if i not in _RUN:
+        _RUN.add(i)
+        _LOADERS[i][0]()
+
+
+def _first_use(kind: str | None = None) -> None:
+    if kind in _USED:
         return
-    _LOADED[0] = True
-    for loader in list(_LOADERS):
-        loader()
+    if kind is not None:
+        _USED.add(kind)
+    for i, (_, kinds) in enumerate(list(_LOADERS)):
+        if kinds is None or kind is None or kind in kinds:
+            _run(i)
 
 
 class origin:
