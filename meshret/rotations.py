@@ -1,4 +1,4 @@
-"""Rotation conversions, built on roma (a maintained rotation library).
+"""Rotation conversions (roma's formulas, without importing roma).
 
 The 6D representation is Zhou et al. (CVPR 2019): the first two *columns* of the rotation matrix,
 stored as ``(..., 6) = [R[:,0], R[:,1]]``; it maps back through Gram-Schmidt. Quaternions are
@@ -7,13 +7,73 @@ stored as ``(..., 6) = [R[:,0], R[:,1]]``; it maps back through Gram-Schmidt. Qu
 The torch functions serve the network and the kinematics; the ``*_np`` functions at the end are their
 float64 numpy counterparts for the file readers and writers (:mod:`meshret.io`), kept here so that
 rotation maths lives in one module.
+
+Why not roma itself here: importing roma imports ``torch._dynamo`` (it wraps two autograd functions
+with ``torch._dynamo.disable`` at import), about 1.8 s of every command's start on this CPU, while a
+whole ``meshret retarget`` should take 3 s (issue 18). The four conversions the commands need
+(:func:`_special_gramschmidt`, :func:`_rotmat_to_unitquat`, :func:`_unitquat_to_rotmat`,
+:func:`_rotvec_to_rotmat`) are therefore roma 1.8's own code (Copyright (c) 2020 NAVER Corp., 3-Clause
+BSD License), copied with the batch flattening removed; ``tests/test_rotations_roma.py`` checks them against roma. Modules off
+the commands' start path (metrics, the procedural generator, the viewer) use roma directly.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import roma
 import torch
+
+
+def _special_gramschmidt(M: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 2) -> (..., 3, 3): roma.special_gramschmidt (epsilon 0)."""
+    x, y = M[..., 0], M[..., 1]
+    x = x / torch.clamp_min(torch.norm(x, dim=-1, keepdim=True), 0)
+    y = y - torch.sum(x * y, dim=-1, keepdim=True) * x
+    y = y / torch.clamp_min(torch.norm(y, dim=-1, keepdim=True), 0)
+    z = torch.cross(x, y, dim=-1)
+    return torch.stack((x, y, z), dim=-1)
+
+
+def _unitquat_to_rotmat(quat: torch.Tensor) -> torch.Tensor:
+    """(..., 4) unit quaternions (x, y, z, w) -> (..., 3, 3): roma.unitquat_to_rotmat."""
+    x, y, z, w = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return torch.stack((x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw),
+                        2 * (xy + zw), - x2 + y2 - z2 + w2, 2 * (yz - xw),
+                        2 * (xz - yw), 2 * (yz + xw), - x2 - y2 + z2 + w2), dim=-1).reshape(quat.shape[:-1] + (3, 3))
+
+
+def _rotmat_to_unitquat(R: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) -> (..., 4) unit quaternions (x, y, z, w): roma.rotmat_to_unitquat (Markley 2008's
+    variant of Shepperd's method: of the four candidates 4 q_i q, the one with the largest q_i^2)."""
+    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = (row.unbind(-1) for row in R.transpose(-1, -2).unbind(-2))
+    x = torch.stack([1 + a11 - a22 - a33, a12 + a21, a13 + a31, a23 - a32,
+                     a21 + a12, 1 + a22 - a33 - a11, a23 + a32, a31 - a13,
+                     a31 + a13, a32 + a23, 1 + a33 - a11 - a22, a12 - a21,
+                     a23 - a32, a31 - a13, a12 - a21, 1 + a11 + a22 + a33], dim=-1).unflatten(-1, (4, 4))
+    i = x.diagonal(dim1=-2, dim2=-1).argmax(dim=-1)
+    x_i = torch.gather(x, -2, i[..., None, None].expand(*i.shape, 1, 4))[..., 0, :]
+    return x_i / torch.norm(x_i, dim=-1, keepdim=True)
+
+
+def _rotvec_to_rotmat(rotvec: torch.Tensor, epsilon: float = 1e-6) -> torch.Tensor:
+    """(..., 3) rotation vectors (rad) -> (..., 3, 3): roma.rotvec_to_rotmat (Rodrigues; first order
+    below ``epsilon``)."""
+    theta = torch.norm(rotvec, dim=-1)
+    axis = rotvec / torch.clamp_min(theta[..., None], epsilon)
+    kx, ky, kz = axis[..., 0], axis[..., 1], axis[..., 2]
+    sin_theta, one_minus_cos_theta = torch.sin(theta), 1 - torch.cos(theta)
+    xs, ys, zs = kx * sin_theta, ky * sin_theta, kz * sin_theta
+    xyc, xzc, yzc = kx * ky * one_minus_cos_theta, kx * kz * one_minus_cos_theta, ky * kz * one_minus_cos_theta
+    xxc, yyc, zzc = kx ** 2 * one_minus_cos_theta, ky ** 2 * one_minus_cos_theta, kz ** 2 * one_minus_cos_theta
+    shape = rotvec.shape[:-1] + (3, 3)
+    R_rodrigues = torch.stack([1 - yyc - zzc, xyc - zs, xzc + ys,
+                               xyc + zs, 1 - xxc - zzc, -xs + yzc,
+                               xzc - ys, xs + yzc, 1 - xxc - yyc], dim=-1).reshape(shape)
+    xs, ys, zs = rotvec[..., 0], rotvec[..., 1], rotvec[..., 2]
+    one = torch.ones_like(xs)
+    R_first_order = torch.stack([one, -zs, ys, zs, one, -xs, -ys, xs, one], dim=-1).reshape(shape)
+    return torch.where((theta < epsilon)[..., None, None], R_first_order, R_rodrigues)
 
 
 def matrix_to_6d(R: torch.Tensor) -> torch.Tensor:
@@ -24,17 +84,17 @@ def matrix_to_6d(R: torch.Tensor) -> torch.Tensor:
 def rotation_6d_to_matrix(x: torch.Tensor) -> torch.Tensor:
     """(..., 6) -> (..., 3, 3) rotation matrices (Gram-Schmidt, differentiable)."""
     m = torch.stack([x[..., 0:3], x[..., 3:6]], dim=-1)  # (..., 3, 2)
-    return roma.special_gramschmidt(m)
+    return _special_gramschmidt(m)
 
 
 def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
     """(..., 3, 3) -> (..., 4) unit quaternions (x, y, z, w)."""
-    return roma.rotmat_to_unitquat(R)
+    return _rotmat_to_unitquat(R)
 
 
 def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """(..., 4) quaternions (x, y, z, w) -> (..., 3, 3)."""
-    return roma.unitquat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    return _unitquat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
 
 
 def identity_6d(*shape: int, dtype=torch.float32) -> torch.Tensor:
@@ -54,7 +114,7 @@ def shortest_arc_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     c = (a * b).sum(-1, keepdim=True)
     angle = torch.atan2(s, c)
     rv = torch.where(s > 1e-8, axis / s.clamp(min=1e-12) * angle, torch.zeros_like(axis))
-    return roma.rotvec_to_rotmat(rv)
+    return _rotvec_to_rotmat(rv)
 
 
 def slerp_matrices(R0: torch.Tensor, R1: torch.Tensor, t: torch.Tensor) -> torch.Tensor:

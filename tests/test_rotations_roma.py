@@ -1,0 +1,52 @@
+"""The rotation conversions of meshret.rotations are roma's code without roma's import cost: they must
+give roma's results (roma is the independent truth here), on random and on edge-case inputs."""
+
+import math
+
+import roma
+import torch
+
+from meshret import rotations as rot
+
+
+def _random_rotations(n, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    q = torch.randn(n, 4, generator=g, dtype=torch.float64)
+    R = roma.unitquat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    # edge cases: identity, half turns about each axis (Shepperd's branch changes), a near-identity
+    special = [torch.eye(3, dtype=torch.float64)]
+    special += [roma.rotvec_to_rotmat(torch.tensor(v, dtype=torch.float64) * math.pi) for v in torch.eye(3).tolist()]
+    special += [roma.rotvec_to_rotmat(torch.tensor([1e-8, -2e-8, 3e-9], dtype=torch.float64))]
+    return torch.cat([R, torch.stack(special)])
+
+
+def test_gramschmidt_matches_roma_with_batch_shapes():
+    m = torch.randn(4, 5, 3, 2, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(rot._special_gramschmidt(m), roma.special_gramschmidt(m))
+    assert torch.equal(rot.rotation_6d_to_matrix(torch.cat([m[..., 0], m[..., 1]], -1)), roma.special_gramschmidt(m))
+
+
+def test_quaternion_conversions_match_roma():
+    R = _random_rotations(200)
+    assert torch.equal(rot._rotmat_to_unitquat(R), roma.rotmat_to_unitquat(R))
+    assert torch.equal(rot.matrix_to_quaternion(R.reshape(5, 41, 3, 3)), roma.rotmat_to_unitquat(R).reshape(5, 41, 4))
+    q = roma.rotmat_to_unitquat(R)
+    assert torch.equal(rot._unitquat_to_rotmat(q), roma.unitquat_to_rotmat(q))
+    assert torch.allclose(rot.quaternion_to_matrix(q), R, atol=1e-12)
+
+
+def test_rotvec_matches_roma_including_small_angles():
+    g = torch.Generator().manual_seed(2)
+    rv = torch.cat([torch.randn(100, 3, generator=g), torch.randn(20, 3, generator=g) * 1e-7, torch.zeros(1, 3)])
+    assert torch.equal(rot._rotvec_to_rotmat(rv), roma.rotvec_to_rotmat(rv))
+    assert torch.equal(rot._rotvec_to_rotmat(rv.reshape(11, 11, 3)), roma.rotvec_to_rotmat(rv).reshape(11, 11, 3, 3))
+
+
+def test_importing_the_retarget_path_does_not_import_roma_or_dynamo():
+    import subprocess
+    import sys
+
+    code = ("import sys, meshret.retarget, meshret.inference, meshret.rotations; "
+            "print(sorted(m for m in ('roma', 'torch._dynamo', 'lightning', 'torchmetrics') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
