@@ -188,7 +188,9 @@ class Retargeter:
         pair field and DMI features once for the clip (frames are independent in all three), the
         geometry latents once per character, and only the motion encoder (its root velocity restarts
         at each window's first frame) and the transformer per window. Any other network gets the
-        windows stacked into batches of :attr:`window_batch` through ``task.retarget``.
+        windows stacked into batches of :attr:`window_batch` through ``task.retarget``. A network with
+        ``frame_local`` per-frame latents (``frame_features``) and a ``temporal_head`` (the light network)
+        gets its latents once for the clip and the head per window.
         """
         from .nets.retargeter import MeshRetNet
 
@@ -197,7 +199,16 @@ class Retargeter:
         qw, rw = q[idx], root[idx]
         n, step = len(starts), max(1, int(self.window_batch))
         one = lambda d, k: {key: v.expand(k, *v.shape[1:]) for key, v in d.items()}  # noqa: E731
-        if type(net).forward is not MeshRetNet.forward or not getattr(net.dmi, "frame_local", False):
+        if callable(getattr(net, "frame_features", None)) and getattr(net, "frame_local", False):
+            # a network whose steps up to a temporal head read one frame each (the light network):
+            # the clip's per-frame latents once (source and Copy sensors, fields, pair encoder), then
+            # only the temporal head per window
+            h = self._clip_frame_features(q, root, src, tgt)  # (T, d)
+            return torch.cat([net.temporal_head(h[idx[i:i + step]], qw[i:i + step], rw[i:i + step],
+                                                src["hip_height"].expand(len(qw[i:i + step])),
+                                                tgt["hip_height"].expand(len(qw[i:i + step])))["q"]
+                              for i in range(0, n, step)])
+        if type(net).forward is not MeshRetNet.forward or not getattr(getattr(net, "dmi", None), "frame_local", False):
             return torch.cat([task.retarget(qw[i:i + step], rw[i:i + step], one(src, len(qw[i:i + step])),
                                             one(tgt, len(qw[i:i + step])))[0]["q"] for i in range(0, n, step)])
         h_field = self._clip_field_features(q, root, src, tgt)  # (T, d)
@@ -210,6 +221,20 @@ class Retargeter:
             outs.append(net.transformer(h_field[idx[i:i + step]], h_geo_tgt.expand(k, -1), h_motion,
                                         h_geo_src.expand(k, -1), qi))
         return torch.cat(outs)
+
+    def _clip_frame_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
+        """(T, d) ``net.frame_features`` of the whole clip, in pieces of :attr:`segment` frames, from the
+        inputs :func:`meshret.inference.source_inputs` computes (the Copy pose's field among them)."""
+        from .inference import source_inputs
+
+        task, net = self.task, self.task.net
+        parts = []
+        for a in range(0, q.shape[0], max(1, int(self.segment))):
+            qs, rs = q[None, a:a + self.segment], root[None, a:a + self.segment]
+            p, extra = source_inputs(task.field, net, task.coords, task.parts, qs, rs, src, tgt)
+            parts.append(net.frame_features(qs, p["field_src"], task.coords, src["height"], tgt["height"],
+                                            **extra)[0])
+        return torch.cat(parts)
 
     def _clip_field_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
         """(T, d) DMI features of the whole clip (what ``task.retarget`` feeds the DMI encoder, per frame),

@@ -92,3 +92,28 @@ def test_short_clip_is_one_window(pair_bank):
     with torch.no_grad():
         torch.testing.assert_close(r._network(q, root, pair_bank), r._network(q, root, pair_bank, batched=False),
                                    atol=1e-5, rtol=1e-5)
+
+
+def test_light_network_batched_from_clip_latents_equals_the_windowed_path(pair_bank):
+    """The light network (recipe ``pretrained``'s ``meshret_light``, which reads the Copy pose's field):
+    its per-frame latents are computed once for the clip, only its temporal head per window; every
+    window equals the network run on that window alone (``task.retarget``)."""
+    from meshret.inference import RetargetNetwork
+
+    torch.manual_seed(3)
+    net = RetargetNetwork(to_plain(load_recipe("pretrained", ["model.d_model=16", "model.layers=1", "model.heads=2",
+                                                              "model.ff=16", "model.widths=[8,8,16]"])))
+    torch.nn.init.normal_(net.net.head.weight, std=0.05)  # zero-initialised: would be Copy
+    r = Retargeter(net, window=8, overlap=3)
+    r.segment, r.window_batch = 7, 3  # pieces and batches that do not line up with the windows
+    q, root = clip(41, seed=4)
+    starts = r._windows(41)
+    src, tgt = pair_bank.select(torch.tensor([0])), pair_bank.select(torch.tensor([1]))
+    with torch.no_grad():
+        per_window = torch.stack([net.retarget(q[None, s:s + 8], root[None, s:s + 8], src, tgt)[0]["q"][0]
+                                  for s in starts])
+        batched = r._window_outputs(q, root, src, tgt, starts, 8)
+        assert (per_window - q[torch.tensor(starts)[:, None] + torch.arange(8)]).abs().max() > 1e-2  # not Copy
+        torch.testing.assert_close(batched, per_window, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(r._network(q, root, pair_bank, batched=True),
+                                   r._network(q, root, pair_bank, batched=False), atol=1e-5, rtol=1e-5)

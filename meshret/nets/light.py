@@ -184,6 +184,38 @@ class LightRetargeterNet(nn.Module):
             geo[g], valid[g], obs[g], tgt[g] = f, ok, a.observers, a.targets
         return geo, valid, obs, tgt
 
+    #: every step before the temporal transformer reads one frame only (see :meth:`frame_features`), so
+    #: a whole clip's features can be computed once and cut into windows (meshret.retarget does)
+    frame_local = True
+
+    def frame_features(self, q_src, field_src, coords, height_src, height_tgt, *, posed_src, posed_copy, field_copy,
+                       joints_src, joints_copy, hips_rotation, radius_src, radius_tgt) -> torch.Tensor:
+        """(B, T, d_model) per-frame latents: pair features pooled and mixed with the pose features.
+
+        Frame ``t`` of the output reads frame ``t`` of the inputs only (arguments as :meth:`forward`).
+        """
+        B, T = q_src.shape[:2]
+        geo, valid, obs, tgt = self.pair_features(field_src, field_copy, posed_src, posed_copy, height_src,
+                                                  height_tgt, radius_src, radius_tgt)
+        h_pairs = self.pairs(geo, valid, obs, tgt, coords)
+        ratio = torch.stack([height_tgt / height_src, radius_tgt / radius_src], -1).log()  # (B, 2)
+        pose = torch.cat([q_src[:, :, 1:].flatten(2),
+                          hips_frame_positions(joints_src, hips_rotation, height_src).flatten(2),
+                          hips_frame_positions(joints_copy, hips_rotation, height_tgt).flatten(2),
+                          ratio[:, None].expand(B, T, 2)], -1)
+        return self.mix(torch.cat([h_pairs, self.pose(pose)], -1))
+
+    def temporal_head(self, h, q_src, root_src, hip_src, hip_tgt) -> dict[str, torch.Tensor]:
+        """The window's output from its per-frame latents ``h`` (B, T, d_model) (:meth:`frame_features`):
+        positional encoding, the temporal transformer and the arm residual on ``q_src`` (B, T, 22, 6)."""
+        from .retargeter import retarget_root
+
+        B, T = q_src.shape[:2]
+        h = h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None]
+        delta = self.head(self.temporal(h)).reshape(B, T, len(ARM_JOINTS), 6)
+        q = q_src.index_add(2, self.arm_joints, delta)
+        return {"q": q, "root": retarget_root(root_src, hip_src, hip_tgt)}
+
     def forward(self, q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords, parts,
                 height_src, height_tgt, hip_src, hip_tgt, *, posed_src, posed_copy, field_copy, joints_src,
                 joints_copy, hips_rotation, radius_src, radius_tgt) -> dict[str, torch.Tensor]:
@@ -203,19 +235,8 @@ class LightRetargeterNet(nn.Module):
             ``{"q": (B, T, 22, 6), "root": (B, T, 3)}``; ``root`` is the Copy root (see
             :func:`~meshret.nets.retargeter.retarget_root`).
         """
-        from .retargeter import retarget_root
-
-        B, T = q_src.shape[:2]
-        geo, valid, obs, tgt = self.pair_features(field_src, field_copy, posed_src, posed_copy, height_src,
-                                                  height_tgt, radius_src, radius_tgt)
-        h_pairs = self.pairs(geo, valid, obs, tgt, coords)
-        ratio = torch.stack([height_tgt / height_src, radius_tgt / radius_src], -1).log()  # (B, 2)
-        pose = torch.cat([q_src[:, :, 1:].flatten(2),
-                          hips_frame_positions(joints_src, hips_rotation, height_src).flatten(2),
-                          hips_frame_positions(joints_copy, hips_rotation, height_tgt).flatten(2),
-                          ratio[:, None].expand(B, T, 2)], -1)
-        h = self.mix(torch.cat([h_pairs, self.pose(pose)], -1))
-        h = h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None]
-        delta = self.head(self.temporal(h)).reshape(B, T, len(ARM_JOINTS), 6)
-        q = q_src.index_add(2, self.arm_joints, delta)
-        return {"q": q, "root": retarget_root(root_src, hip_src, hip_tgt)}
+        h = self.frame_features(q_src, field_src, coords, height_src, height_tgt, posed_src=posed_src,
+                                posed_copy=posed_copy, field_copy=field_copy, joints_src=joints_src,
+                                joints_copy=joints_copy, hips_rotation=hips_rotation, radius_src=radius_src,
+                                radius_tgt=radius_tgt)
+        return self.temporal_head(h, q_src, root_src, hip_src, hip_tgt)
