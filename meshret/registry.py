@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+import sys
 from typing import Any, Callable
 
 from .errors import ConfigError
@@ -105,13 +106,10 @@ def check_kwargs(factory: Callable, kwargs: dict, path: str) -> None:
 
 
 def _to_plain(node):
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(node, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(node, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
+    # a DictConfig exists only once omegaconf is imported: a plain dict costs no omegaconf import
+    oc = sys.modules.get("omegaconf")
+    if oc is not None and isinstance(node, (oc.DictConfig, oc.ListConfig)):
+        return oc.OmegaConf.to_container(node, resolve=True)
     return node
 
 
