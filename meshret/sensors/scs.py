@@ -8,8 +8,8 @@ For every semantic coordinate ``(b, l, φ)`` of a layout, on the character's res
   pointing forward such as a foot) the world up ``+Y`` is used instead, then ``−Z``;
 - ``d_other = d_forward × d_bone``, ray direction ``n = cos φ d_forward + sin φ d_other``.
 
-All rays of a layout are cast in one batched embree call (trimesh's ``RayMeshIntersector`` over
-embreex) with every hit along each ray on the *whole* mesh. "The mesh linked to bone b" is then decided
+All rays of a layout are cast in one batched embree call (embreex, with trimesh's multi-hit loop, see
+:class:`_EmbreeRays`) with every hit along each ray on the *whole* mesh. "The mesh linked to bone b" is then decided
 per hit by :class:`Association` (the default rule, measured on the 10 shared Mixamo characters):
 
 1. skin weight: the hit triangle's mean vertex weight on the bone's association joints is ≥ 0.1; the
@@ -193,32 +193,111 @@ def sensor_rays(character, layout, ends: torch.Tensor | None = None) -> tuple[to
 
 def _embree_available() -> bool:
     try:
-        import trimesh.ray.ray_pyembree  # noqa: F401
+        import embreex.rtcore_scene  # noqa: F401
     except Exception:
         return False
     return True
+
+
+class _EmbreeRays:
+    """Every hit along every ray, through embree (embreex) directly.
+
+    This is trimesh's multi-hit loop (``trimesh.ray.ray_pyembree.RayMeshIntersector.intersects_id``,
+    trimesh 4-5: the same scaled float32 scene, base offset, plane-line hit locations, stuck-ray offset
+    doubling, at most 100 hits a ray), step for step, so the hits are the ones trimesh returns (a test
+    compares them). Why not trimesh's class: importing trimesh imports scipy.spatial, scipy.sparse and
+    networkx, about 1 s of a ``meshret retarget`` onto a new character, which should take 3 s in all
+    (issue 18); embreex alone imports in milliseconds.
+
+    Args:
+        vertices: (V, 3) float64, cm; faces: (F, 3) int; face_normals: (F, 3) unit normals of the faces.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        referenced = np.zeros(len(vertices), dtype=bool)
+        referenced[faces] = True
+        used = vertices[referenced]
+        scale = float(((used.max(0) - used.min(0)) ** 2).sum() ** 0.5)  # the AABB diagonal (trimesh's scale)
+        if scale < np.finfo(np.float64).resolution * 100:
+            scale = 1.0
+        self.base_offset = max(1e-8, scale * 1e-6)
+        self.origin = vertices.min(axis=0)
+        self.factor = 100.0 / scale  # the scene in a ~100-unit box, for float32 precision
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=self.scene, vertices=((vertices - self.origin) * self.factor).astype(np.float32),
+                     indices=faces.astype(np.int32))
+        self.plane_origins = vertices[faces[:, 0]]
+        self.plane_normals = face_normals
+
+    def _run(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        return self.scene.run(((origins - self.origin) * self.factor).astype(np.float32), directions.astype(np.float32))
+
+    def intersects_location(self, ray_origins, ray_directions, multiple_hits: bool = True, max_hits: int = 100):
+        """(H, 3) hit locations, (H,) ray index, (H,) triangle index (trimesh's signature)."""
+        origins = np.array(ray_origins, dtype=np.float64)
+        directions = np.array(ray_directions, dtype=np.float64)
+        norm = np.sqrt(np.dot(directions * directions, [1.0] * directions.shape[1]))
+        ok = norm > np.finfo(np.float64).resolution * 100
+        norm[ok] **= -1
+        directions = directions * norm.reshape((-1, 1))
+        tris, rays, locs = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)], [np.zeros((0, 3))]
+        offsets = directions * self.base_offset
+        last_hit = np.full(len(origins), -1, dtype=np.int64)
+        live = np.arange(len(origins))
+        for _ in range(max_hits):
+            query = self._run(origins[live], directions[live])
+            hit = query != -1
+            if not hit.any():
+                break
+            hit_rays, hit_tris = live[hit], query[hit]
+            dupe = last_hit[hit_rays] == hit_tris  # stuck on the face it hit last time
+            last_hit[hit_rays] = hit_tris
+            ok_rays, ok_tris, dupe_rays = hit_rays[~dupe], hit_tris[~dupe], hit_rays[dupe]
+            # where each clean hit lands on its triangle's plane (near-parallel rays dropped)
+            po, pn = self.plane_origins[ok_tris], self.plane_normals[ok_tris]
+            lo, ld = origins[ok_rays], directions[ok_rays]
+            proj_ori = np.dot((po - lo) * pn, [1.0] * 3)
+            proj_dir = np.dot(ld * pn, [1.0] * 3)
+            valid = np.abs(proj_dir) > 1e-5
+            on_plane = ld[valid] * np.divide(proj_ori[valid], proj_dir[valid]).reshape((-1, 1))
+            on_plane += lo[valid]
+            ok_rays, ok_tris = ok_rays[valid], ok_tris[valid]
+            locs.append(on_plane)
+            tris.append(ok_tris)
+            rays.append(ok_rays)
+            if not multiple_hits:
+                break
+            origins[ok_rays] = on_plane + offsets[ok_rays]
+            offsets[ok_rays] = directions[ok_rays] * self.base_offset
+            offsets[dupe_rays] *= 2.0
+            origins[dupe_rays] += offsets[dupe_rays]
+            live = np.concatenate([ok_rays, dupe_rays])
+        return np.concatenate(locs), np.concatenate(rays), np.concatenate(tris)
 
 
 class _MeshQuery:
     """A character's rest mesh, its embree scene, welded vertex normals and dominant joints (built once)."""
 
     def __init__(self, character):
-        import trimesh
-
         self.vertices = character.vertices.detach().cpu().numpy().astype(np.float64)
         self.faces = character.faces.detach().cpu().numpy()
         self.weights = character.weights.detach().cpu().numpy().astype(np.float64)
-        self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+        self.face_normals, self.vertex_normals = _normals(self.vertices, self.faces)
         if _embree_available():
-            from trimesh.ray.ray_pyembree import RayMeshIntersector
+            self.intersector = _EmbreeRays(self.vertices, self.faces, self.face_normals)
         else:  # pragma: no cover - depends on the platform
+            import trimesh
+            from trimesh.ray.ray_triangle import RayMeshIntersector
+
             warnings.warn("embreex is not installed: sensor ray casting falls back to trimesh's pure-python "
                           "intersector (about 2000x slower); pip install embreex", stacklevel=3)
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-        self.intersector = RayMeshIntersector(self.mesh)
-        self.uses_embree = type(self.intersector).__module__.endswith("ray_pyembree")
-        self.face_normals, self.vertex_normals = _normals(self.vertices, self.faces)
-        self.mesh.face_normals = self.face_normals  # trimesh's multi-hit loop needs them; do not recompute
+            self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+            self.mesh.face_normals = self.face_normals  # trimesh's multi-hit loop needs them; do not recompute
+            self.intersector = RayMeshIntersector(self.mesh)
+        self.uses_embree = isinstance(self.intersector, _EmbreeRays)
         self.dominant = dominant_joints(character.weights)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray):

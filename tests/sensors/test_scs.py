@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -12,6 +13,7 @@ from meshret.errors import ConfigError
 from meshret.registry import SENSOR_LAYOUTS
 from meshret.sensors import BONE_INDEX, BONES, Association, GridLayout, SensorLayout, extract_sensors
 from meshret.sensors import scs
+from meshret.sensors.layouts import as_layout
 from meshret.sensors.scs import sensor_rays
 from meshret.skeleton import PART_INDEX
 from tests.conftest import mixamo_characters
@@ -144,7 +146,37 @@ def test_misses_are_invalid_zeros_not_errors():
 def test_embree_is_used():
     pytest.importorskip("embreex")
     q = scs._query(cylinder_character())
-    assert q.uses_embree and type(q.intersector).__module__ == "trimesh.ray.ray_pyembree"
+    assert q.uses_embree and isinstance(q.intersector, scs._EmbreeRays)
+
+
+def _trimesh_hits(q, origin, direction):
+    import trimesh
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    mesh = trimesh.Trimesh(q.vertices, q.faces, process=False)
+    mesh.face_normals = q.face_normals
+    return RayMeshIntersector(mesh).intersects_location(origin, direction, multiple_hits=True)
+
+
+@pytest.mark.parametrize("name", ["cylinder", "Warrok_W_Kurniawan", "Mousey"])
+def test_direct_embree_hits_are_trimesh_hits(name):
+    """_EmbreeRays is trimesh's multi-hit loop without trimesh's imports: every hit (location, ray,
+    triangle) equals what trimesh's embree intersector returns for the layout's rays."""
+    pytest.importorskip("embreex")
+    if name == "cylinder":
+        ch = cylinder_character()
+    else:
+        from tests.conftest import shared_path
+
+        ch = meshret.load_character(shared_path("mixamo", "characters", f"{name}.npz"))
+    q = scs._query(ch)
+    origin, direction, _ = (x.numpy() for x in scs.sensor_rays(ch, as_layout("paper")))
+    loc, ray, tri = q.cast(origin, direction)
+    ref_loc, ref_ray, ref_tri = _trimesh_hits(q, origin, direction)
+    assert len(ray) > 20  # the cylinder (one arm bone) has 32 hits, a Mixamo body thousands
+    np.testing.assert_array_equal(ray, ref_ray)
+    np.testing.assert_array_equal(tri, ref_tri)
+    np.testing.assert_array_equal(loc, ref_loc)
 
 
 def test_forward_parallel_bone_falls_back_to_up():
