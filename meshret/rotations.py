@@ -13,7 +13,7 @@ with ``torch._dynamo.disable`` at import), about 1.8 s of every command's start 
 whole ``meshret retarget`` should take 3 s (issue 18). The four conversions the commands need
 (:func:`_special_gramschmidt`, :func:`_rotmat_to_unitquat`, :func:`_unitquat_to_rotmat`,
 :func:`_rotvec_to_rotmat`) are therefore roma 1.8's own code (Copyright (c) 2020 NAVER Corp., 3-Clause
-BSD License), copied with the batch flattening removed; ``tests/test_rotations_roma.py`` checks them against roma. Modules off
+BSD License), copied with the batch flattening removed; ``tests/test_rotations_vs_libraries.py`` checks them against roma. Modules off
 the commands' start path (metrics, the procedural generator, the viewer) use roma directly.
 """
 
@@ -203,28 +203,60 @@ def nearest_rotation_np(L: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
-def euler_to_matrix_np(axes: str, degrees: np.ndarray) -> np.ndarray:
-    """(N, k) angles in degrees about ``axes`` (k letters of XYZ), composed intrinsically -> (N, 3, 3) (scipy)."""
-    from scipy.spatial.transform import Rotation
+def _axis_rotations_np(axis: int, radians: np.ndarray) -> np.ndarray:
+    """(N,) angles about coordinate axis 0, 1 or 2 -> (N, 3, 3) rotation matrices."""
+    c, s = np.cos(radians), np.sin(radians)
+    R = np.zeros(radians.shape + (3, 3))
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    R[..., axis, axis] = 1.0
+    R[..., j, j], R[..., j, k], R[..., k, j], R[..., k, k] = c, -s, s, c
+    return R
 
-    return Rotation.from_euler(axes.upper(), degrees, degrees=True).as_matrix()
+
+def euler_to_matrix_np(axes: str, degrees: np.ndarray) -> np.ndarray:
+    """(N, k) angles in degrees about ``axes`` (k letters of XYZ), composed intrinsically -> (N, 3, 3).
+
+    ``R = R_axes[0] · R_axes[1] · ...`` (scipy's ``Rotation.from_euler`` with upper-case axes; written
+    out because importing scipy.spatial costs about 0.4 s of every command that reads a BVH, and a
+    test checks it against scipy)."""
+    degrees = np.asarray(degrees, dtype=np.float64).reshape(-1, len(axes))
+    R = np.broadcast_to(np.eye(3), (degrees.shape[0], 3, 3)).copy()
+    for i, a in enumerate(axes.upper()):
+        R = R @ _axis_rotations_np("XYZ".index(a), np.deg2rad(degrees[:, i]))
+    return R
 
 
 def matrix_to_euler_np(R: np.ndarray, axes: str) -> np.ndarray:
-    """(N, 3, 3) -> (N, k) intrinsic angles in degrees about ``axes`` (k of XYZ, in that order; scipy).
+    """(N, 3, 3) -> (N, k) intrinsic angles in degrees about ``axes`` (k of XYZ, in that order).
 
     Fewer than three axes are completed to three for the decomposition and the extra angles dropped
-    (they are ~0 for a rotation the given axes can express). Near gimbal lock scipy warns and still
-    returns angles that rebuild the matrix; the warning is silenced.
+    (they are ~0 for a rotation the given axes can express). Three distinct axes (every BVH channel
+    order) are decomposed in closed form, as scipy's ``Rotation.as_euler`` does (the first and last
+    angle in (-180, 180], the middle one in [-90, 90]; at gimbal lock the last angle is 0 and the
+    first takes the whole turn), without importing scipy.spatial (a test compares the two); repeated
+    axes (proper Euler angles) go through scipy.
     """
-    import warnings
-
-    from scipy.spatial.transform import Rotation
-
     if not axes:
         return np.zeros((R.shape[0], 0))
-    full = axes + "".join(a for a in "XYZ" if a not in axes)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ang = Rotation.from_matrix(R).as_euler(full, degrees=True)
-    return ang[:, : len(axes)]
+    full = axes.upper() + "".join(a for a in "XYZ" if a not in axes.upper())
+    if len(full) != 3 or len(set(full)) != 3:  # repeated axes: as before, through scipy
+        import warnings
+
+        from scipy.spatial.transform import Rotation
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ang = Rotation.from_matrix(R).as_euler(full, degrees=True)
+        return ang[:, : len(axes)]
+    i, j, k = ("XYZ".index(a) for a in full)
+    s = 1.0 if (j - i) % 3 == 1 else -1.0  # +1 for the cyclic orders XYZ, YZX, ZXY
+    R = np.asarray(R, dtype=np.float64)
+    cos_b = np.hypot(R[:, i, i], R[:, i, j])
+    beta = np.arctan2(s * R[:, i, k], cos_b)
+    alpha = np.arctan2(-s * R[:, j, k], R[:, k, k])
+    gamma = np.arctan2(-s * R[:, i, j], R[:, i, i])
+    lock = cos_b < 1e-7  # gimbal lock: the first and last axes coincide; the first angle takes it all
+    if lock.any():
+        alpha = np.where(lock, np.arctan2(s * R[:, k, j], R[:, j, j]), alpha)
+        gamma = np.where(lock, 0.0, gamma)
+    return np.rad2deg(np.stack([alpha, beta, gamma], axis=-1))[:, : len(axes)]

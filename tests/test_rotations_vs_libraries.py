@@ -1,10 +1,16 @@
-"""The rotation conversions of meshret.rotations are roma's code without roma's import cost: they must
-give roma's results (roma is the independent truth here), on random and on edge-case inputs."""
+"""The rotation conversions of meshret.rotations are roma's code without roma's import cost, and the
+Euler conversions of the BVH reader and writer are written out without scipy.spatial's: they must give
+roma's and scipy's results (the independent truth here), on random and on edge-case inputs."""
 
 import math
 
+import itertools
+
+import numpy as np
+import pytest
 import roma
 import torch
+from scipy.spatial.transform import Rotation
 
 from meshret import rotations as rot
 
@@ -46,7 +52,32 @@ def test_importing_the_retarget_path_does_not_import_roma_or_dynamo():
     import subprocess
     import sys
 
-    code = ("import sys, meshret.retarget, meshret.inference, meshret.rotations; "
-            "print(sorted(m for m in ('roma', 'torch._dynamo', 'lightning', 'torchmetrics') if m in sys.modules))")
+    code = ("import sys, meshret.retarget, meshret.inference, meshret.rotations, meshret.io.bvh; "
+            "print(sorted(m for m in ('roma', 'torch._dynamo', 'lightning', 'torchmetrics', 'scipy.spatial', 'trimesh') "
+            "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+@pytest.mark.parametrize("axes", ["".join(p) for p in itertools.permutations("XYZ")] + ["ZX", "Y"])
+def test_euler_conversions_match_scipy(axes):
+    rng = np.random.default_rng(len(axes) * 7 + ord(axes[0]))
+    ang = rng.uniform(-180, 180, (500, len(axes)))
+    if len(axes) == 3:
+        ang[:, 1] /= 2
+    R = Rotation.from_euler(axes, ang, degrees=True).as_matrix()
+    np.testing.assert_allclose(rot.euler_to_matrix_np(axes, ang), R, atol=1e-14)
+    full = axes + "".join(a for a in "XYZ" if a not in axes)
+    ref = Rotation.from_matrix(R).as_euler(full, degrees=True)[:, : len(axes)]
+    np.testing.assert_allclose(rot.matrix_to_euler_np(R, axes), ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("axes", ["ZXY", "XYZ", "ZYX", "YXZ"])
+def test_euler_at_gimbal_lock_follows_scipy(axes):
+    ang = np.array([[30.0, 90.0, 40.0], [10.0, -90.0, -20.0], [0.0, 89.99999, 5.0]])
+    R = Rotation.from_euler(axes, ang, degrees=True).as_matrix()
+    with pytest.warns(UserWarning):  # scipy says: gimbal lock, third angle set to zero
+        ref = Rotation.from_matrix(R).as_euler(axes, degrees=True)
+    got = rot.matrix_to_euler_np(R, axes)
+    np.testing.assert_allclose(got, ref, atol=1e-6)
+    np.testing.assert_allclose(rot.euler_to_matrix_np(axes, got), R, atol=1e-9)
