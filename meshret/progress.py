@@ -3,8 +3,8 @@
 Off a terminal (a log file, CI, a notebook's captured stderr) a bar's carriage returns make one
 unreadable line, and tqdm's own ``disable`` makes the work silent. :func:`progress_bar` picks per
 stream: on a TTY it is ``tqdm.auto.tqdm``; otherwise a small object with the same ``for``/``update``/
-``set_postfix``/``close`` interface that prints ``desc: n/total (p %), E s elapsed, ~R s left`` at most
-every ``every`` seconds, and once at the end.
+``set_postfix``/``set_postfix_str``/``close`` interface that prints ``desc: n/total (p %), E s elapsed,
+~R s left`` at most every ``every`` seconds, and once at the end.
 """
 
 from __future__ import annotations
@@ -63,6 +63,9 @@ class LineProgress:
     def set_postfix(self, values=None, refresh=True, **kw) -> None:
         values = {**(values or {}), **kw}
         self.postfix = ", ".join(f"{k}={v}" for k, v in values.items())
+
+    def set_postfix_str(self, s: str = "", refresh=True) -> None:
+        self.postfix = str(s)
 
     def set_description(self, desc: str, refresh=True) -> None:
         self.desc = desc

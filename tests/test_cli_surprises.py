@@ -54,6 +54,22 @@ def test_progress_off_a_terminal_prints_lines(monkeypatch):
     assert lines[-1].startswith("meshret work: 4/4 it (100 %)")
 
 
+def test_dataset_build_reports_a_line_per_body_off_a_terminal(tmp_path, monkeypatch, capsys):
+    """`meshret fit` on a fresh cache spends minutes building the dataset: off a terminal each finished
+    body is a line of its own (tqdm wrote carriage returns: nothing readable until the end)."""
+    import meshret.procedural.build as build
+    import meshret.progress as progress
+
+    clock = iter(range(0, 1000, 6))  # 6 s per body: more than the 5 s between lines
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
+    monkeypatch.setattr(build, "_build_character", lambda job: {"name": f"body{job[0]}", "clips": 7})
+    build.build_procedural(build.ProceduralConfig(n_characters=3, variations=1), tmp_path, workers=1, progress=True)
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert "\r" not in err and len(lines) == 3 and all(ln.startswith("meshret data make: ") for ln in lines)
+    assert lines[-1].startswith("meshret data make: 3/3 body (100 %)") and lines[-1].endswith("[body2: 7 clips]")
+
+
 def test_progress_on_a_terminal_is_tqdm():
     import meshret.progress as progress
 

@@ -114,8 +114,7 @@ def _build_character(args):
 def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = None, *, workers: int | None = None,
                      progress: bool = True, force: bool = False) -> Path:
     """Build (or reuse) the procedural dataset; returns its folder (holding ``index.json``)."""
-    from tqdm.auto import tqdm
-
+    from ..progress import progress_bar
     from .bodies import population_shapes
 
     cfg = cfg or ProceduralConfig()
@@ -130,21 +129,23 @@ def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = No
     workers = workers if workers is not None else min(len(jobs), os.cpu_count() or 1, 4)
     t0 = time.time()
     results = []
-    bar = tqdm(total=len(jobs), desc="meshret data make", unit="body", disable=not progress)
+    # a bar on a terminal, a line per finished body off one (a log file, CI: tqdm's carriage returns
+    # would make one unreadable line at the end)
+    bar = progress_bar(total=len(jobs), desc="meshret data make", unit="body", disable=not progress)
     if workers > 1:
         import multiprocessing as mp
 
         with mp.get_context("spawn").Pool(workers) as pool:
             for r in pool.imap_unordered(_build_character, jobs):
                 results.append(r)
-                bar.update(1)
                 bar.set_postfix_str(f"{r['name']}: {r['clips']} clips")
+                bar.update(1)
     else:
         for job in jobs:
             r = _build_character(job)
             results.append(r)
-            bar.update(1)
             bar.set_postfix_str(f"{r['name']}: {r['clips']} clips")
+            bar.update(1)
     bar.close()
     results.sort(key=lambda r: r["name"])
     index = {"generator_version": GENERATOR_VERSION, "config": asdict(cfg), "characters": results,
