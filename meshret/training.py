@@ -173,6 +173,46 @@ def make_resume_callback():
     return _TrackBatches()
 
 
+def make_line_progress_callback(every: float | None = None, file=None):
+    """Training progress off a terminal: a plain line at most every ``every`` seconds (default
+    :data:`meshret.progress.LINE_EVERY_S`) and one per finished epoch, instead of Lightning's bar (whose
+    carriage returns make one unreadable line per epoch in a log file or CI):
+    ``meshret fit: epoch 2/8, batch 17/40 (batches trained 57), loss 0.8123, 41 s elapsed``."""
+    import sys
+
+    from lightning.pytorch.callbacks import Callback
+
+    from .progress import LINE_EVERY_S
+
+    class _LineProgress(Callback):
+        def __init__(self):
+            self.every = LINE_EVERY_S if every is None else float(every)
+            self.t0 = self.last = None
+
+        def _print(self, trainer, batch: int | None) -> None:
+            loss = trainer.callback_metrics.get("train/loss")
+            epochs = f"/{trainer.max_epochs}" if trainer.max_epochs and trainer.max_epochs > 0 else ""
+            at = f", batch {batch}/{trainer.num_training_batches}" if batch is not None else " done"
+            print(f"meshret fit: epoch {trainer.current_epoch + 1}{epochs}{at} (batches trained "
+                  f"{trained_batches(trainer)})" + (f", loss {float(loss):.4f}" if loss is not None else "")
+                  + f", {time.monotonic() - self.t0:.0f} s elapsed", file=file or sys.stderr, flush=True)
+
+        def on_train_start(self, trainer, pl_module):
+            self.t0 = self.last = time.monotonic()
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+            now = time.monotonic()
+            if now - self.last >= self.every:
+                self.last = now
+                self._print(trainer, batch_idx + 1)
+
+        def on_train_epoch_end(self, trainer, pl_module):
+            self.last = time.monotonic()
+            self._print(trainer, None)
+
+    return _LineProgress()
+
+
 def read_resume_checkpoint(ckpt: Path, task) -> dict:
     """The checkpoint to resume, after checking that its weights fit ``task``'s network (ConfigError if not)."""
     if not ckpt.is_file():
@@ -272,6 +312,12 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "recipe.yaml", OmegaConf.to_yaml(OmegaConf.create(recipe)))
     t = dict(recipe.get("trainer", {}))
+    import sys
+
+    lines = []  # off a terminal, plain progress lines replace Lightning's bar (see make_line_progress_callback)
+    if t.get("enable_progress_bar", True) and not sys.stderr.isatty():
+        t["enable_progress_bar"] = False
+        lines = [make_line_progress_callback()]
     # the datamodule's EpochWindowSampler shards the windows itself (and validation runs whole on
     # every rank); Lightning's sampler wrapper would shard them a second time
     t.setdefault("use_distributed_sampler", False)
@@ -294,7 +340,8 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
         _keep_csv_rows(logger, _csv_rows_before(run_dir / "logs" / "metrics.csv", done))
     del resumed
     try:
-        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger, callbacks=[make_resume_callback(), checkpoints, best, ValidationClip()],
+        trainer = L.Trainer(default_root_dir=str(run_dir), logger=logger,
+                            callbacks=[make_resume_callback(), checkpoints, best, ValidationClip(), *lines],
                             plugins=[AtomicCheckpointIO()], num_sanity_val_steps=0, **t)
     except TypeError as exc:
         raise ConfigError(f"trainer: {exc}") from exc

@@ -5,6 +5,7 @@ import io
 import os
 
 import pytest
+import torch
 
 from meshret.cli.main import main
 
@@ -80,3 +81,32 @@ def test_progress_on_a_terminal_is_tqdm():
     bar = progress.progress_bar(range(2), desc="x", file=Tty())
     assert type(bar).__module__.startswith("tqdm")
     bar.close()
+
+
+def test_fit_off_a_terminal_prints_plain_progress_lines(monkeypatch):
+    """Off a terminal `meshret fit` replaces Lightning's bar by a line every few seconds and one per epoch."""
+    from types import SimpleNamespace
+
+    import meshret.training as training
+
+    clock = iter(range(0, 1000, 2))  # 2 s per call
+    monkeypatch.setattr(training.time, "monotonic", lambda: next(clock))
+    buf = io.StringIO()
+    cb = training.make_line_progress_callback(every=5, file=buf)
+    progress = SimpleNamespace(total=SimpleNamespace(processed=0))
+    trainer = SimpleNamespace(callback_metrics={"train/loss": torch.tensor(0.5)}, max_epochs=2, current_epoch=0,
+                              num_training_batches=6,
+                              fit_loop=SimpleNamespace(epoch_loop=SimpleNamespace(batch_progress=progress)))
+    cb.on_train_start(trainer, None)
+    for epoch in range(2):
+        trainer.current_epoch = epoch
+        for b in range(6):
+            progress.total.processed += 1
+            cb.on_train_batch_end(trainer, None, None, None, b)
+        cb.on_train_epoch_end(trainer, None)
+    lines = buf.getvalue().splitlines()
+    assert "\r" not in buf.getvalue() and all(ln.startswith("meshret fit: epoch ") for ln in lines)
+    assert lines[0].startswith("meshret fit: epoch 1/2, batch 3/6 (batches trained 3), loss 0.5000, ")
+    assert lines[-1].startswith("meshret fit: epoch 2/2 done (batches trained 12), loss 0.5000, ")
+    assert lines[-1].endswith(" s elapsed")
+    assert 4 <= len(lines) <= 8
