@@ -1,5 +1,5 @@
 _base_: meshret
-description: "Small and fast - the embedded default (12 bodies x 2 variations), 8 epochs of 40 batches; 30-70 minutes with the dataset build on a shared 2-core CPU."
+description: "Small and fast - the embedded default (12 bodies x 2 variations), 8 epochs of 40 batches; 25-80 minutes with the dataset build on a shared 2-core CPU."
 data:
   dataset: {type: procedural, n_characters: 12, variations: 2, seed: 0, workers: null}
   batch_size: 8
