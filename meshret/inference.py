@@ -13,7 +13,6 @@ Shapes: ``q_src`` (B, T, 22, 6) local rotations (6D), ``root_src`` (B, T, 3) cm;
 
 from __future__ import annotations
 
-import torch
 from torch import nn
 
 from .registry import ENCODERS, FIELDS, SENSOR_LAYOUTS

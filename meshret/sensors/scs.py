@@ -193,7 +193,7 @@ def sensor_rays(character, layout, ends: torch.Tensor | None = None) -> tuple[to
 
 def _embree_available() -> bool:
     try:
-        import embreex.rtcore_scene  # noqa: F401
+        import embreex.rtcore_scene  # noqa: F401 - only whether it imports
     except Exception:
         return False
     return True
