@@ -8,8 +8,8 @@ For every semantic coordinate ``(b, l, φ)`` of a layout, on the character's res
   pointing forward such as a foot) the world up ``+Y`` is used instead, then ``−Z``;
 - ``d_other = d_forward × d_bone``, ray direction ``n = cos φ d_forward + sin φ d_other``.
 
-All rays of a layout are cast in one batched embree call (trimesh's ``RayMeshIntersector`` over
-embreex) with every hit along each ray on the *whole* mesh. "The mesh linked to bone b" is then decided
+All rays of a layout are cast in one batched embree call (embreex, with trimesh's multi-hit loop, see
+:class:`~meshret.sensors.raycast.EmbreeRays`) with every hit along each ray on the *whole* mesh. "The mesh linked to bone b" is then decided
 per hit by :class:`Association` (the default rule, measured on the 10 shared Mixamo characters):
 
 1. skin weight: the hit triangle's mean vertex weight on the bone's association joints is ≥ 0.1; the
