@@ -309,7 +309,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         posed_src: (B, T, S, 4, 3) the source's posed sensors.
         layout: the sensor layout (its contact groups and bone names).
         samples: ``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)`` the target's surface samples, or None
-            (no push-out).
+            (no push-out); every item of the batch is the same target (a clip's windows).
         opts: :class:`PlacementOptions`.
         sdf: the target's :class:`~meshret.body_sdf.BodySDF` (batch of one), or None: the push-out reads
             the body samples' tangent planes instead.
@@ -325,8 +325,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     seg = frac = None
     if samples is not None and opts.push:
         rows, weights, n_arm = samples
-        parts = [arm_sample_segments(weights[b], rows[b], tgt["offsets"][b], n_arm) for b in range(rows.shape[0])]
-        seg, frac = parts[0]
+        seg, frac = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)  # one target (see Args)
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
         B, T = q.shape[:2]
