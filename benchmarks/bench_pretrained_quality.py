@@ -48,7 +48,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--max-frames", type=int, default=0, help="cut clips (30 fps frames; 0: whole clips)")
     p.add_argument("--place-arms", action="store_true",
-                   help="also the row model+place: the network's output through meshret.nets.arm_placement")
+                   help="also the rows model+place and Copy+place: the network's output and Copy's through "
+                        "meshret.nets.arm_placement")
     p.add_argument("--json", help="write the rows here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -95,7 +96,10 @@ def main(argv=None) -> int:
                 seconds = {"model": t2 - t1}
                 if args.place_arms:
                     out["model+place"] = model.retarget(m, src, tgt, place_arms=True)
-                    seconds["model+place"] = time.perf_counter() - t2
+                    t3 = time.perf_counter()
+                    seconds["model+place"] = t3 - t2
+                    out["Copy+place"] = copy.retarget(m, src, tgt, place_arms=True)
+                    seconds["Copy+place"] = time.perf_counter() - t3
                 row = {"performer": perf, "clip": clip, "target": tname, "frames": m.num_frames, "seconds": seconds}
                 for name, motion in out.items():
                     posed = _pose(tgt, motion, geometry, 2)
@@ -129,7 +133,7 @@ def main(argv=None) -> int:
                           f"{'PASS' if all(checks.values()) else 'fail: ' + ','.join(k for k, v in checks.items() if not v)}",
                           flush=True)
                 rows.append(row)
-    for name in (["model", "model+place"] if args.place_arms else ["model"]):
+    for name in (["model", "model+place", "Copy+place"] if args.place_arms else ["model"]):
         if not rows:
             break
         med = lambda key: sorted(x[name][key] / max(x["Copy"][key], 1e-9) for x in rows)[len(rows) // 2]  # noqa: E731
