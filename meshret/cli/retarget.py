@@ -47,13 +47,13 @@ def run(args) -> int:
         else:
             retargeter, how = Retargeter.from_checkpoint(args.ckpt), Path(args.ckpt).name
         refine = args.refine or 0
+    if args.place_arms:
+        how += " + arm placement"
     motion, source, target = load_clip_and_characters(args.motion, args.source, args.target, args.mapping,
                                                       args.animation)
     print(f"loaded {motion.name} ({motion.num_frames} frames at {motion.fps:g} fps), {source.name} -> {target.name} "
           f"in {time.time() - t0:.1f} s; retargeting with {how}" + (f" + {refine} refinement steps" if refine else ""),
           flush=True)
-    if args.place_arms:
-        how += " + arm placement"
     out = retargeter.retarget(motion, source, target, refine=refine, progress=True, place_arms=args.place_arms)
     for o in outs:
         write_motion(o, out, target)

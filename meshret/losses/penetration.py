@@ -19,31 +19,9 @@ from __future__ import annotations
 import torch
 
 from ..registry import LOSSES
+from ..sensors.samples import proxy_signed_distance  # noqa: F401  (re-exported: meshret.losses.proxy_signed_distance)
 from ..skeleton import ARM_PARTS
 from .base import Loss
-
-
-def proxy_signed_distance(points, surf_points, surf_normals, surf_valid=None, reach=None):
-    """Signed distance proxy of points to a posed surface sample.
-
-    Args:
-        points: (..., A, 3) query points; surf_points, surf_normals: (..., N, 3) (normals unit, outward);
-        surf_valid: (..., N) bool or None; reach: (...,) distance beyond which a point counts as outside.
-
-    Returns:
-        (..., A) signed distances (positive outside), cm; points farther than ``reach`` from every
-        surface point get +inf (they are away from the body).
-    """
-    d = torch.cdist(points, surf_points)
-    if surf_valid is not None:
-        d = d.masked_fill(~surf_valid[..., None, :], float("inf"))
-    dmin, idx = d.min(-1)
-    p = torch.gather(surf_points, -2, idx[..., None].expand(*idx.shape, 3))
-    n = torch.gather(surf_normals, -2, idx[..., None].expand(*idx.shape, 3))
-    s = ((points - p) * n).sum(-1)
-    if reach is not None:
-        s = torch.where(dmin < reach[..., None], s, torch.full_like(s, float("inf")))
-    return s
 
 
 def penetration_penalty(points, surf_points, surf_normals, radius, surf_valid=None, point_valid=None,

@@ -46,8 +46,9 @@ import torch
 import torch.nn.functional as F
 
 from ..kinematics import forward_kinematics
-from ..rotations import matrix_to_6d, rotation_6d_to_matrix
+from ..rotations import matrix_to_6d, rotation_6d_to_matrix, shortest_arc_rotation
 from ..sensors import pose_sensors
+from ..sensors.samples import proxy_signed_distance
 from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX
 
 SIDES = ("Left", "Right")
@@ -77,18 +78,6 @@ def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     x = F.normalize(x, dim=-1)
     h = F.normalize(h - (h * x).sum(-1, keepdim=True) * x, dim=-1)
     return torch.stack([x, h, torch.linalg.cross(x, h, dim=-1)], -1)
-
-
-def _swing(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(..., 3) unit vectors -> (..., 3, 3) the smallest rotation taking ``a`` to ``b`` (Rodrigues)."""
-    v = torch.linalg.cross(a, b, dim=-1)
-    c = (a * b).sum(-1, keepdim=True)[..., None].clamp(min=-0.999)
-    zero = torch.zeros_like(v[..., 0])
-    K = torch.stack([torch.stack([zero, -v[..., 2], v[..., 1]], -1),
-                     torch.stack([v[..., 2], zero, -v[..., 0]], -1),
-                     torch.stack([-v[..., 1], v[..., 0], zero], -1)], -2)
-    eye = torch.eye(3, dtype=a.dtype, device=a.device).expand_as(K)
-    return eye + K + K @ K / (1.0 + c)
 
 
 def two_bone(S, E, W, W_goal, E_hint):
@@ -121,7 +110,7 @@ def _bone_rotation(x_old, x_new, h_old, h_new):
     """The global rotation change of a bone: (bone, hinge) frame to frame; a plain swing where the arm
     is too straight for its hinge to be defined."""
     R_frame = _frame(x_new, h_new) @ _frame(x_old, h_old).transpose(-1, -2)
-    R_swing = _swing(F.normalize(x_old, dim=-1), F.normalize(x_new, dim=-1))
+    R_swing = shortest_arc_rotation(F.normalize(x_old, dim=-1), F.normalize(x_new, dim=-1))
     ok = (h_old.norm(dim=-1) > 1e-2 * x_old.norm(dim=-1) ** 2) & (h_new.norm(dim=-1) > 1e-2 * x_new.norm(dim=-1) ** 2)
     return torch.where(ok[..., None, None], R_frame, R_swing)
 
@@ -218,13 +207,9 @@ def push_displacement(arm_pts, arm_seg, arm_frac, body_pts, body_nrm, radius_tgt
         ``(elbow, wrist)``: (B, T, 2, 3) displacements per side, cm.
     """
     B, T = arm_pts.shape[:2]
-    d = torch.cdist(arm_pts, body_pts)  # (B, T, P, Q)
-    dmin, idx = d.min(-1)
-    gi = idx[..., None].expand(*idx.shape, 3)
-    p, n = torch.gather(body_pts, 2, gi), torch.gather(body_nrm, 2, gi)
-    s = ((arm_pts - p) * n).sum(-1)
-    near = dmin < reach * radius_tgt.reshape(-1, 1, 1)
-    depth = torch.where(near, (margin - s).clamp(min=0.0), torch.zeros_like(s))  # (B, T, P)
+    far = (reach * radius_tgt).reshape(-1, 1).expand(B, T)
+    s, n = proxy_signed_distance(arm_pts, body_pts, body_nrm, reach=far, return_normals=True)  # inf: far away
+    depth = (margin - s).clamp(min=0.0).nan_to_num(0.0, posinf=0.0)  # (B, T, P)
     return segment_displacements(depth, n, arm_seg, arm_frac)
 
 
@@ -371,7 +356,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
         # the upper arm's push turns the whole arm about the shoulder (abduction), the wrist's moves the
         # hand from there; a held contact keeps its own goal
-        turn = _swing(F.normalize(E - S, dim=-1), F.normalize(E + elbow - S, dim=-1))
+        turn = shortest_arc_rotation(F.normalize(E - S, dim=-1), F.normalize(E + elbow - S, dim=-1))
         E1 = S + (turn @ (E - S)[..., None])[..., 0]
         W1 = S + (turn @ (W - S)[..., None])[..., 0]
         a = alpha[..., None]

@@ -71,3 +71,28 @@ def stack_samples(characters, n_arm: int = 128, n_body: int = 448, seed: int = 0
     """Samples of several characters stacked: rows (C, P, 4, 3), weights (C, P, 22)."""
     sets = [surface_samples(c, n_arm, n_body, seed) for c in characters]
     return SurfaceSamples(torch.stack([s.rows for s in sets]), torch.stack([s.weights for s in sets]), n_arm)
+
+
+def proxy_signed_distance(points, surf_points, surf_normals, surf_valid=None, reach=None, return_normals=False):
+    """Signed distance proxy of points to a posed surface sample: the height above the tangent plane of
+    the nearest surface point (the push-out loss's and the arm placement's inside test).
+
+    Args:
+        points: (..., A, 3) query points; surf_points, surf_normals: (..., N, 3) (normals unit, outward);
+        surf_valid: (..., N) bool or None; reach: (...,) distance beyond which a point counts as outside.
+
+    Returns:
+        (..., A) signed distances (positive outside), cm; points farther than ``reach`` from every
+        surface point get +inf (they are away from the body). With ``return_normals`` also the
+        (..., A, 3) normal of each point's nearest surface point.
+    """
+    d = torch.cdist(points, surf_points)
+    if surf_valid is not None:
+        d = d.masked_fill(~surf_valid[..., None, :], float("inf"))
+    dmin, idx = d.min(-1)
+    p = torch.gather(surf_points, -2, idx[..., None].expand(*idx.shape, 3))
+    n = torch.gather(surf_normals, -2, idx[..., None].expand(*idx.shape, 3))
+    s = ((points - p) * n).sum(-1)
+    if reach is not None:
+        s = torch.where(dmin < reach[..., None], s, torch.full_like(s, float("inf")))
+    return (s, n) if return_normals else s

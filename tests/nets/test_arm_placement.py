@@ -171,3 +171,51 @@ def test_place_arms_holds_a_generated_hand_contact_on_another_body(tiny_library)
     assert out["placed"].num_frames == motion.num_frames
     torso = [JOINT_INDEX[j] for j in ("Hips", "Spine", "Spine1", "Spine2", "Neck", "Head", "LeftUpLeg", "RightLeg")]
     assert torch.allclose(out["placed"].rotations[:, torso], out["Copy"].rotations[:, torso], atol=1e-6)
+
+
+def test_push_displacement_moves_the_wrist_out_along_the_tangent_plane_normal():
+    """One body sample at the origin facing +x; one forearm sample 1 cm behind it: the wrist moves
+    1 cm + margin along +x, the elbow not at all; a sample beyond reach is left alone."""
+    from meshret.nets.arm_placement import push_displacement
+
+    body = torch.zeros(1, 1, 1, 3)
+    normal = torch.tensor([1.0, 0.0, 0.0]).reshape(1, 1, 1, 3)
+    arm = torch.tensor([[-1.0, 0.2, 0.0], [-30.0, 0.0, 0.0]]).reshape(1, 1, 2, 3)
+    seg, frac = torch.tensor([1, 1]), torch.ones(2)  # both on the left forearm
+    elbow, wrist = push_displacement(arm, seg, frac, body, normal, torch.tensor([5.0]), margin=0.5, reach=4.0)
+    assert torch.allclose(wrist[0, 0, 0], torch.tensor([1.5, 0.0, 0.0]), atol=1e-6)
+    assert float(elbow.abs().max()) == 0.0 and float(wrist[0, 0, 1].abs().max()) == 0.0
+
+
+def test_cli_place_arms_writes_what_the_python_call_gives(tmp_path, tiny_library):
+    """``meshret retarget --ckpt none --refine 0 --place-arms`` through the real CLI on generated
+    characters written as GLB files: the written clip is ``Retargeter.retarget(place_arms=True)``'s
+    (after the BVH round trip), has the input's frames, and is not Copy."""
+    import subprocess
+    import sys
+
+    import meshret
+    from meshret.io.gltf import write_gltf_animation
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    motion = Motion(clip.root, clip.rotations, clip.fps, list(meshret.CANONICAL_JOINTS), name="clip")
+    write_gltf_animation(tmp_path / "src.glb", source, motion)
+    write_gltf_animation(tmp_path / "tgt.glb", target, motion.slice(0, 2))
+    proc = subprocess.run([sys.executable, "-m", "meshret", "retarget", "--ckpt", "none", "--refine", "0",
+                           "--place-arms", "--motion", str(tmp_path / "src.glb"), "--target", str(tmp_path / "tgt.glb"),
+                           "--out", str(tmp_path / "out.bvh")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "with Copy + arm placement" in proc.stdout.splitlines()[0]
+    out = meshret.load_motion(tmp_path / "out.bvh")
+    clip_in = meshret.load_motion(tmp_path / "src.glb")
+    a, b = meshret.load_character(tmp_path / "src.glb"), meshret.load_character(tmp_path / "tgt.glb")
+    placed = Retargeter.copy().retarget(clip_in, a, b, place_arms=True)
+    copy = Retargeter.copy().retarget(clip_in, a, b)
+    assert out.num_frames == clip_in.num_frames
+    R_out, R_api = rotation_6d_to_matrix(out.rotations), rotation_6d_to_matrix(placed.rotations)
+    assert (R_out - R_api).abs().max() < 1e-3
+    assert (rotation_6d_to_matrix(copy.rotations) - R_api).abs().max() > 1e-2
