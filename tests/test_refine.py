@@ -129,3 +129,44 @@ def test_per_frame_kept_contacts_add_up_to_the_metric():
         s_t, n_t = kept_contact_share(src[t:t + 1], tgt[t:t + 1], hands.nonzero()[:, 0], (~hands).nonzero()[:, 0],
                                       valid, valid, 2.0, 2.4)
         assert int(pairs[t]) == n_t and (n_t == 0 or int(kept[t]) == round(float(s_t) * n_t))
+
+
+def test_contact_term_huber_caps_the_pull_of_far_pairs():
+    """Below ``huber`` radii the term is the squared excess; beyond, it grows linearly (its gradient is
+    capped at 2 h); a pair already kept adds nothing and no gradient is NaN."""
+    from meshret.refine import contact_term
+
+    hands = torch.tensor([True, False, False])
+    body = ~hands
+    valid = torch.ones(3, dtype=torch.bool)
+    src = torch.tensor([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.5, 0.0]]])  # both body sensors in contact
+    for far, h in ((0.6, 1.0), (4.0, 1.0), (4.0, 2.0)):
+        tgt = torch.tensor([[[0.0, 0.0, 0.0], [1.0 + far, 0.0, 0.0], [0.0, 1.5, 0.0]]], requires_grad=True)
+        plain = contact_term(src, tgt, hands, body, valid, 1.0, 1.0)
+        capped = contact_term(src, tgt, hands, body, valid, 1.0, 1.0, huber=h)
+        assert float(plain.detach()) == pytest.approx(far ** 2 / 2)  # one of the two pairs drifted by ``far``
+        expected = far ** 2 if far < h else 2 * h * far - h ** 2
+        assert float(capped.detach()) == pytest.approx(expected / 2)
+        capped.backward()
+        assert torch.isfinite(tgt.grad).all()
+        assert float(tgt.grad[0, 1, 0]) == pytest.approx(min(2 * far, 2 * h) / 2)
+
+
+def test_adaptive_gains_rise_while_the_arms_are_inside_and_hand_directions_keep_copys():
+    """On a deeply penetrating pair (Angry → Peasant_Man, 49 % of the arm inside) the push-out's gain
+    rises above 1 while its goal is missed; the hand-direction cosine ends at or above Copy's − 0.01
+    (the ``hand_keep`` floor) and the hips and spine keep Copy's orientation exactly (fixed joints)."""
+    from meshret.refine import refine_motion
+    from meshret.retarget import Retargeter
+
+    src = meshret.load_character(shared_path("mixamo", "characters", "Mousey.npz"))
+    tgt = meshret.load_character(shared_path("mixamo", "characters", "Peasant_Man.npz"))
+    m = meshret.load_motion(shared_path("mixamo", "motions", "Mousey", "Angry.bvh")).resample(30).slice(100, 160)
+    copy = Retargeter.copy().retarget(m, src, tgt)
+    report: dict = {}
+    refine_motion(m, copy.rotations, copy.root, src, tgt, steps=12, min_steps=12, report=report)
+    assert report["gains"]["inside"] > 1.0
+    before, after = report["before"], report["after"]
+    assert after["penetration"] < 0.5 * before["penetration"]
+    assert after["hand_cosine"] >= before["hand_cosine"] - 0.01
+    assert after["torso_max"] < 1e-2

@@ -31,6 +31,8 @@ def add_arguments(p) -> None:
                    help="test-time optimisation steps when retargeting here (default 0: none)")
     p.add_argument("--out", help="the video: .gif, or .mp4 (needs imageio-ffmpeg; else a GIF is written)")
     p.add_argument("--sheet", help="a contact sheet .png (source row over target row)")
+    p.add_argument("--beside-copy", action="store_true",
+                   help="the sheet gets a Copy row (the source's rotations on the target) above the retargeting")
     p.add_argument("--frames", help="clip frames: START:STOP[:STEP], I,J,K or a count N (default: all, "
                                     "subsampled to --max-frames for the video, picked by contact for the sheet)")
     p.add_argument("--max-frames", type=int, default=60, help="at most this many video frames (default 60)")
@@ -55,6 +57,8 @@ def run(args) -> int:
 
     check_steps("--refine", args.refine)
 
+    if args.beside_copy and not args.sheet:
+        raise MeshretError("--beside-copy: draws a row on the contact sheet; give --sheet PNG")
     if not args.out and not args.sheet:
         raise MeshretError("nothing to write: give --out VIDEO (.gif/.mp4) and/or --sheet PNG")
     out = check_output(args.out, VIDEO_FORMATS) if args.out else None  # fail before any work
@@ -103,8 +107,13 @@ def run(args) -> int:
         from ..render.sheet import render_contact_sheet
 
         stats = {}
+        copy = None
+        if args.beside_copy:
+            from ..retarget import Retargeter
+
+            copy = Retargeter.copy().retarget(motion, source, target)
         path = render_contact_sheet(source, motion, target, retargeted, sheet, frames=frames,
                                     n=args.sheet_frames, highlight=highlight, pick=args.pick, labels=labels,
-                                    title=args.title, stats=stats)
+                                    title=args.title, stats=stats, copy_motion=copy)
         print(f"wrote {path} ({stats['frames']} frames, {stats['size'][1]}x{stats['size'][0]} px)")
     return 0

@@ -4,19 +4,24 @@ Starting from the network's output (a checkpoint) or from Copy (``--ckpt none``)
 correction of the target's local rotations — a cubic B-spline over time, knots every
 ``knot_spacing`` frames (:func:`spline_basis`), so it adds no frame-to-frame jitter — over the
 **whole clip at every step** until the loss stops falling (relative decrease under ``tol`` over
-``patience`` steps; at most ``max_steps``). The hips and legs keep the starting motion (the root
-trajectory is the explicit hip-height rule); the spine, neck, head and arms move. The terms
-(:data:`DEFAULT_WEIGHTS`) hold what a viewer sees of the source:
+``patience`` steps; at least ``min_steps``, at most ``max_steps``). The hips, legs and spine keep the
+starting motion (the root trajectory is the explicit hip-height rule), so an upright source stays
+upright exactly; the shoulders, arms, neck and head move. The terms (:data:`DEFAULT_WEIGHTS`) hold what
+a viewer sees of the source:
 
 - ``hand_dir``: the directions hand → head (each hand) and left hand → right hand, as the source's
-  (``1 − cos``; the posture metric of :mod:`meshret.metrics.posture`);
+  (``1 − cos``; the posture metric of :mod:`meshret.metrics.posture`), and ``hand_keep``, a floor:
+  no frame's mean cosine more than ``hand_keep_margin`` below Copy's on that frame (squared hinge);
 - ``hand_torso``: each hand's position in the chest's frame (``Spine2``), the source's scaled by the
   ratio of arm lengths, beyond a slack of ``hand_slack`` × the target's height;
 - ``torso``: the hips' and spine joints' global rotations within ``torso_free_deg`` of Copy's
-  (an upright source stays upright; squared hinge on ``1 − cos`` of the angle);
+  (squared hinge on ``1 − cos`` of the angle): zero while the spine is fixed, it holds the lean when
+  ``fixed_joints`` frees it;
 - ``contact``: appendix B's contact error as a loss on the metric's sensors (``contact_layout``):
   hand/body sensor pairs in contact in the source keep their *clean* distance (a source hand sunk in
-  its own body counts as touching the surface, see :func:`contact_term`);
+  its own body counts as touching the surface, see :func:`contact_term`), Huber beyond
+  ``contact_huber`` radii (a pair Copy left far apart pulls no harder than one nearly kept, so it does not
+  drag the arm into a thin body);
 - ``inside``: arm vertices (a sample, every ``frame_stride``-th frame) inside the target's body are
   pushed out to ``margin`` cm beyond the surface. The query is the fast signed-distance grid of
   :mod:`meshret.body_sdf` (built once per character, cached), with the body's transforms detached:
@@ -25,6 +30,13 @@ trajectory is the explicit hip-height rule); the spine, neck, head and arms move
   difference over its knots): positional and rotational smoothness;
 - ``rec`` (distance to the starting rotations, the spine stiffer, :data:`STIFF_JOINTS`) and ``ef``
   (end effectors' global rotations as the source's): small regularisers;
+- ``adaptive`` gains (on by default): on every step the push-out's weight grows by ``adapt_rate``
+  while the step's share of inside arm samples is above ``inside_goal`` × the start's (on the same
+  frames), and the contacts' weight while their term is above ``contact_goal`` × the start's; each
+  falls back by the rate's square root once met, between 1 and ``adapt_max`` × the base weight. One
+  fixed balance of push-out against contacts cannot fit both a crossed-arms clip on a bulky body and
+  a clean clip on a thin one (issue 15's benchmark: 10 of 15 pairs with the best fixed weights, 12
+  with the gains);
 - ``dmi``: the paper's DMI consistency with the source's cleaned field — off by default (weight 0):
   on a whole clip it costs more than all other terms together, and the explicit hand, contact and
   push-out terms carry what it did (issue 15).
@@ -39,9 +51,9 @@ frames), :mod:`~meshret.refine.terms` (a pair's goals and each step's terms), :m
 (:func:`refine_motion`, its options and summary).
 """
 
-from .loop import DEFAULT_WEIGHTS, LEGS, ROOT, STIFF_JOINTS, RefineOptions, converged, format_summary, refine_motion
+from .loop import DEFAULT_WEIGHTS, LEGS, ROOT, SPINE, STIFF_JOINTS, RefineOptions, converged, format_summary, refine_motion
 from .terms import RefinePair, contact_term
 from .timeline import slice_field, slice_selection, spline_basis
 
-__all__ = ["DEFAULT_WEIGHTS", "LEGS", "ROOT", "STIFF_JOINTS", "RefineOptions", "RefinePair", "contact_term", "converged",
+__all__ = ["DEFAULT_WEIGHTS", "LEGS", "ROOT", "SPINE", "STIFF_JOINTS", "RefineOptions", "RefinePair", "contact_term", "converged",
            "format_summary", "refine_motion", "slice_field", "slice_selection", "spline_basis"]

@@ -21,17 +21,21 @@ from .timeline import lowpass, spline_basis
 #: feet would slide).
 ROOT = ("Hips",)
 LEGS = ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase")
+#: The spine also keeps the starting motion by default: the torso's lean is what an upright source
+#: means, and freed (within a few degrees of Copy) it bought nothing on the benchmark's 15 pairs
+#: (penetration, contacts and hand directions the same to ±0.02) but up to 15.7° of deviation.
+SPINE = ("Spine", "Spine1", "Spine2")
 #: ``rec`` factors of joints that should move little (the torso's lean changes what the motion means).
 STIFF_JOINTS = {"Spine": 10.0, "Spine1": 10.0, "Spine2": 10.0}
-DEFAULT_WEIGHTS = {"dmi": 0.0, "rec": 0.05, "ef": 0.5, "smooth": 1000.0, "inside": 600.0, "contact": 15.0,
-                   "curve": 3000.0, "hand_dir": 4.0, "hand_torso": 50.0, "torso": 3.0}
+DEFAULT_WEIGHTS = {"dmi": 0.0, "rec": 0.05, "ef": 0.5, "smooth": 3000.0, "inside": 2000.0, "contact": 40.0,
+                   "curve": 10000.0, "hand_dir": 4.0, "hand_keep": 10.0, "hand_torso": 50.0, "torso": 3.0}
 
 @dataclass
 class RefineOptions:
     """Settings of :func:`refine_motion` (defaults: ``meshret retarget --refine``)."""
 
     max_steps: int = 80  #: upper bound; the loop stops on convergence
-    min_steps: int = 15
+    min_steps: int = 40  #: the adaptive gains need this many steps to settle
     tol: float = 1e-2  #: stop when the loss fell by less than this share over ``patience`` steps
     patience: int = 5
     lr: float = 0.05
@@ -41,12 +45,19 @@ class RefineOptions:
     frame_stride: int = 5  #: each step sees every k-th frame, the offset rotating (knots are 5 frames apart)
     n_arm: int = 200  #: arm vertices sampled for the push-out
     margin: float = 0.5  #: cm beyond the surface the push-out aims at
-    contact_slack: float = 0.25  #: arm radii a contact pair may drift for free
+    contact_slack: float = 0.1  #: arm radii a contact pair may drift for free
+    contact_huber: float | None = 2.0  #: arm radii beyond which a contact pair's pull is constant (Huber)
     contact_layout: str = "paper"  #: sensors of the contact term and count (the metric's)
     torso_free_deg: float = 4.0  #: hips/spine deviation from Copy allowed for free
+    hand_keep_margin: float = 0.005  #: a frame's hand-direction cosine may fall this far below Copy's for free
     hand_slack: float = 0.02  #: share of the height a hand may leave its chest-frame goal for free
-    fixed_joints: tuple = ROOT + LEGS
+    fixed_joints: tuple = ROOT + LEGS + SPINE
     stiff_joints: dict = field(default_factory=lambda: dict(STIFF_JOINTS))
+    adaptive: bool = True  #: raise the push-out's and the contacts' weights while their goals are missed
+    inside_goal: float = 0.2  #: adaptive: the share of the start's inside arm samples to aim below
+    contact_goal: float = 0.8  #: adaptive: the share of the start's contact term to aim below
+    adapt_rate: float = 1.15  #: adaptive: factor per step on a weight whose goal is missed (÷ its root when met)
+    adapt_max: float = 8.0  #: adaptive: the largest factor on a base weight
     sdf_voxel: float = 1.0  #: cm, the body grid (:mod:`meshret.body_sdf`)
     seed: int = 0
 
@@ -126,6 +137,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
 
     opts = replace(opts, **overrides, **({"max_steps": int(steps)} if steps else {}))
     w = {**DEFAULT_WEIGHTS, **(opts.weights or {})}
+    base_w = dict(w)
     T = q_init.shape[0]
     bar = _Progress(progress, opts.max_steps + 3)
     torch.manual_seed(opts.seed)
@@ -159,10 +171,24 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
     history: list[float] = []
     t_steps = time.perf_counter()
     stride = max(1, min(opts.frame_stride, T // 3))
+    gain = {"inside": 1.0, "contact": 1.0}
+    if opts.adaptive:  # the start's figures on each frame subset: the goals are shares of them
+        with torch.no_grad():
+            ref = [pair.terms(q_start[fr], q_start, rec_weight, w, fr)
+                   for fr in (torch.arange(k, T, stride) for k in range(stride))]
     while True:  # every step: every ``stride``-th frame from a rotating offset (all knots see gradient)
         frames = torch.arange(len(history) % stride, T, stride)
         q = q_base[frames] + torch.einsum("tn,njc->tjc", basis[frames], delta)
         terms = pair.terms(q, q_start, rec_weight, w, frames)
+        if opts.adaptive:
+            r = ref[len(history) % stride]
+            missed = {k: float(terms.get(f, torch.zeros(())).detach()) > goal * float(r.get(f, 0.0))
+                      for k, f, goal in (("inside", "inside_share", opts.inside_goal),
+                                         ("contact", "contact", opts.contact_goal))}
+            for k, miss in missed.items():
+                g = gain[k] * opts.adapt_rate if miss else gain[k] / opts.adapt_rate ** 0.5
+                gain[k] = min(max(g, 1.0), opts.adapt_max)
+            w = {**w, "inside": base_w["inside"] * gain["inside"], "contact": base_w["contact"] * gain["contact"]}
         if dmi_terms is not None:
             terms["dmi"] = dmi_terms(q_base + torch.einsum("tn,njc->tjc", basis, delta), root)
         if w["curve"] > 0 and delta.shape[0] > 2:
@@ -171,7 +197,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
         opt.zero_grad()
         loss.backward()
         opt.step()
-        history.append(float(loss.detach()))
+        history.append(float(sum(base_w[k] * v.detach() for k, v in terms.items() if base_w.get(k, 0.0) > 0)))
         if trace is not None:
             trace.append({k: float(v.detach()) for k, v in terms.items()})
         bar.step({"loss": f"{history[-1]:.4f}"})
@@ -186,7 +212,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
         bar.stage("summary", n=opts.max_steps - len(history) + 1)
         if report is not None:
             report.update({"steps": len(history), "converged": done, "seconds": time.perf_counter() - t_steps,
-                           "before": before, "after": after})
+                           "before": before, "after": after, "gains": dict(gain)})
         if progress:
             bar.close()
             print(f"meshret refine: {format_summary(before, after)}", flush=True)

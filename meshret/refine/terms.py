@@ -73,7 +73,9 @@ class RefinePair:
         rel = self.j_src[:, list(_HANDS)] - self.j_src[:, None, _CHEST]
         self.hand_local = torch.einsum("tba,thb->tha", chest, rel) * scale  # (T, 2, 3) in the chest frame
         with torch.no_grad():
-            g_copy, _ = forward_kinematics(R_src, root, self.offsets, CANONICAL_PARENTS)
+            g_copy, j_copy = forward_kinematics(R_src, root, self.offsets, CANONICAL_PARENTS)
+            #: (T,) Copy's hand-direction cosine per frame: the floor ``hand_keep`` holds
+            self.cos_copy = hand_direction_cosine_per_frame(self.j_src, j_copy)
         self.torso_idx = [JOINT_INDEX[n] for n in TORSO_JOINTS]
         self.g_copy = g_copy
         self.ee = [JOINT_INDEX[n] for n in END_EFFECTORS]
@@ -101,6 +103,7 @@ class RefinePair:
             t["smooth"] = (acc ** 2).sum(-1).mean() / self.h ** 2 * 900.0 / gap ** 4  # per frame²
         cos = torch.nn.functional.cosine_similarity(hand_vectors(g_pos), self.hv_src[fr], dim=-1, eps=1e-6)
         t["hand_dir"] = (1.0 - cos).mean()
+        t["hand_keep"] = torch.relu(self.cos_copy[fr] - o.hand_keep_margin - cos.mean(-1)).pow(2).mean() * 1e4
         goal = g_pos[:, None, _CHEST] + torch.einsum("tab,thb->tha", g_rot[:, _CHEST], self.hand_local[fr])
         off = (g_pos[:, list(_HANDS)] - goal).norm(dim=-1) / self.h
         t["hand_torso"] = torch.relu(off - o.hand_slack).pow(2).mean()
@@ -111,7 +114,7 @@ class RefinePair:
         if w.get("contact", 0.0) > 0:
             c_posed = self.contact_sensors(R, root)
             t["contact"] = contact_term(src_sensors[:, :, 0], c_posed, self.hands, self.c_body, self.both_valid,
-                                        self.r_src, self.r_tgt, o.contact_slack, src_sensors[:, :, 1])
+                                        self.r_src, self.r_tgt, o.contact_slack, src_sensors[:, :, 1], o.contact_huber)
         if w.get("inside", 0.0) > 0:
             A_R, A_t = skinning_transforms(g_rot, g_pos, self.rest)
             x = lbs_points(self.arm, A_R, A_t)
@@ -119,6 +122,7 @@ class RefinePair:
             d = torch.relu(o.margin - s) / self.r_tgt
             eps = 0.05  # pseudo-Huber: a shallow vertex pushed as firmly as a deep one (the metric counts)
             t["inside"] = (((d ** 2 + eps ** 2).sqrt() - eps) * (d > 0)).mean()
+            t["inside_share"] = (s < 0).float().mean().detach()  # a figure, not a term (no weight)
         return t
 
     def figures(self, q: torch.Tensor) -> dict:
@@ -163,7 +167,7 @@ def dmi_term(source_motion, bank, field_):
 
 
 def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, slack: float = 0.0,
-                 src_normals=None) -> torch.Tensor:
+                 src_normals=None, huber: float | None = None) -> torch.Tensor:
     """mean relu(|d_B|/R_B - |d_A|/R_A - slack)^2 over source contact pairs (|d_A| < 2 R_A); (T, S, 3) points.
 
     ``src_normals`` (T, S, 3): the source's sensor normals. Where given, a source hand sensor behind a
@@ -184,4 +188,8 @@ def contact_term(src_pts, tgt_pts, hands, body, valid, radius_src, radius_tgt, s
     ok = contact & valid[hands][:, None] & valid[body][None, :]
     if not ok.any():
         return d_b.sum() * 0.0
-    return (torch.relu(d_b - d_a - slack) ** 2)[ok].mean()
+    x = torch.relu(d_b - d_a - slack)[ok]
+    if huber is None:
+        return (x ** 2).mean()
+    # Huber: beyond ``huber`` radii the pull stops growing, so a far pair does not drag the arm into the body
+    return torch.where(x < huber, x ** 2, 2 * huber * x - huber ** 2).mean()

@@ -78,7 +78,8 @@ def sheet_frames(source_char, source_motion, target_char, target_motion, frames=
 def render_contact_sheet(source_char, source_motion, target_char, target_motion, out, frames=None, n: int = 6,
                          highlight: bool = True, *, pick: str = "contact", panel=DEFAULT_SHEET_PANEL,
                          view=DEFAULT_VIEW, labels: tuple[str, str] | None = None, title: str | None = None,
-                         layout="paper", palette: bool = True, dpi: int = 100, stats: dict | None = None) -> Path:
+                         layout="paper", palette: bool = True, dpi: int = 100, stats: dict | None = None,
+                         copy_motion=None) -> Path:
     """Write a PNG grid: ``n`` frames of the source clip (top row) and the retargeted clip (bottom row).
 
     Args:
@@ -96,6 +97,8 @@ def render_contact_sheet(source_char, source_motion, target_char, target_motion,
         title: an optional line above the grid.
         palette: quantise to 256 colours (smaller file).
         stats: if a dict, filled with ``frames``, ``prepare_s`` and ``render_s``.
+        copy_motion: another clip on the target (e.g. Copy, the source's rotations on it), drawn as a
+            middle row on the same frames with its own highlights: Copy beside the retargeting.
 
     Returns:
         The path written.
@@ -108,8 +111,13 @@ def render_contact_sheet(source_char, source_motion, target_char, target_motion,
     idx = sheet_frames(source_char, source_motion, target_char, target_motion, frames, n, pick, layout)
     comp = prepare_comparison(source_char, source_motion, target_char, target_motion, idx, max_frames=None,
                               highlight=highlight, layout=layout, labels=labels)
+    middle = ()
+    if copy_motion is not None:
+        middle = (prepare_comparison(source_char, source_motion, target_char, copy_motion, idx, max_frames=None,
+                                     highlight=highlight, layout=layout,
+                                     labels=(comp.source.label, f"{target_char.name} (Copy)")),)
     t1 = time.perf_counter()
-    img = draw_sheet(comp, panel, view, title, dpi)
+    img = draw_sheet(comp, panel, view, title, dpi, middle=middle)
     t2 = time.perf_counter()
 
     def write(tmp):
@@ -127,32 +135,36 @@ def render_contact_sheet(source_char, source_motion, target_char, target_motion,
 
 
 def sheet_size(n: int, panel=DEFAULT_SHEET_PANEL, title: str | None = None, highlight: bool = True, dpi: int = 100,
-               margins: bool = False):
-    """``(width, height)`` in pixels of a sheet of ``n`` frames (both even); with ``margins``, also
-    ``(left, head, foot)``: the row-title strip, the title strip and the legend strip."""
+               margins: bool = False, rows: int = 2):
+    """``(width, height)`` in pixels of a sheet of ``n`` frames and ``rows`` rows (both even); with
+    ``margins``, also ``(left, head, foot)``: the row-title strip, the title strip and the legend strip."""
     pw, ph = int(panel[0]), int(panel[1])
     line = max(5.0, 8.0 * ph / 300) * 1.45 / 72 * dpi
     left = int(round(1.6 * line))
     head = int(round(1.3 * line)) if title else 0
     foot = int(round(1.5 * line)) if highlight else 0
-    W, H = left + int(n) * pw, head + 2 * ph + foot
+    W, H = left + int(n) * pw, head + int(rows) * ph + foot
     W, H = W + W % 2, H + H % 2
     return (W, H, (left, head, foot)) if margins else (W, H)
 
 
 def draw_sheet(comp, panel=DEFAULT_SHEET_PANEL, view=DEFAULT_VIEW, title: str | None = None,
-               dpi: int = 100) -> np.ndarray:
-    """The contact sheet of a prepared :class:`~meshret.render.comparison.Comparison` as an (H, W, 3) uint8 image."""
+               dpi: int = 100, middle: tuple = ()) -> np.ndarray:
+    """The contact sheet of a prepared :class:`~meshret.render.comparison.Comparison` as an (H, W, 3) uint8 image.
+
+    ``middle``: more Comparisons of the same source and frames whose target rows are drawn between the
+    source row and ``comp``'s target row (e.g. Copy above the retargeting)."""
     N = len(comp)
     pw, ph = int(panel[0]), int(panel[1])
     font = max(5.0, 8.0 * ph / 300)
     line = font * 1.45 / 72 * dpi  # pixels per text line
-    W, H, (left, head, foot) = sheet_size(N, panel, title, comp.highlight, dpi, margins=True)
+    rows = [("source", comp.source, comp)] + [("target", m.target, m) for m in middle] + [("target", comp.target, comp)]
+    W, H, (left, head, foot) = sheet_size(N, panel, title, comp.highlight, dpi, margins=True, rows=len(rows))
     fig = plt.figure(figsize=(W / dpi, H / dpi), dpi=dpi)
     fig.patch.set_facecolor("white")
     cap = 1.25 * line / ph  # caption room at the top of a panel
     try:
-        for r, (side, clip) in enumerate((("source", comp.source), ("target", comp.target))):
+        for r, (side, clip, row_comp) in enumerate(rows):
             limits = _row_limits(clip.vertices, pw / ph, view, top=cap)
             y = H - head - (r + 1) * ph
             fig.text((left * 0.45) / W, (y + ph / 2) / H, clip.label, rotation=90, ha="center", va="center",
@@ -162,8 +174,8 @@ def draw_sheet(comp, panel=DEFAULT_SHEET_PANEL, view=DEFAULT_VIEW, title: str | 
                 ax.set_axis_off()
                 ax.set_xlim(*limits[i][0])
                 ax.set_ylim(*limits[i][1])
-                draw_panel(ax, clip, i, comp, side, view, dot_size=max(3.0, 9.0 * ph / 300))
-                ax.text(0.5, 0.99, comp.caption(side, i), transform=ax.transAxes, ha="center", va="top",
+                draw_panel(ax, clip, i, row_comp, side, view, dot_size=max(3.0, 9.0 * ph / 300))
+                ax.text(0.5, 0.99, row_comp.caption(side, i), transform=ax.transAxes, ha="center", va="top",
                         fontsize=font * 0.85)
         if title:
             fig.text(0.5, 1 - 0.15 * head / H, title, ha="center", va="top", fontsize=font * 1.1, weight="bold")
@@ -180,8 +192,9 @@ def draw_sheet(comp, panel=DEFAULT_SHEET_PANEL, view=DEFAULT_VIEW, title: str | 
         for k in range(1, N):
             x = (left + k * pw) / W
             fig.add_artist(matplotlib.lines.Line2D([x, x], [foot / H, 1 - head / H], color="0.9", lw=0.6))
-        y = (foot + ph) / H
-        fig.add_artist(matplotlib.lines.Line2D([left / W, 1], [y, y], color="0.8", lw=0.8))
+        for r in range(1, len(rows)):
+            y = (foot + (len(rows) - r) * ph) / H
+            fig.add_artist(matplotlib.lines.Line2D([left / W, 1], [y, y], color="0.8", lw=0.8))
         return figure_to_array(fig)
     finally:
         plt.close(fig)

@@ -252,3 +252,24 @@ def test_real_pair_three_frames(tmp_path):
     with Image.open(path) as im:
         assert im.n_frames == 3 and im.size == (2 * video.DEFAULT_PANEL[0], video.DEFAULT_PANEL[1])
     print(f"Mousey -> Warrok: {stats['render_ms_per_frame']:.0f} ms per rendered frame (two panels)")
+
+
+def test_cli_sheet_beside_copy(body, tmp_path, capsys):
+    """``--beside-copy`` adds a Copy row between the source and the retargeting, on the same frames;
+    without ``--sheet`` it is refused before any work."""
+    from meshret.cli.main import main
+    from meshret.retarget import write_motion
+
+    _write_npz(body, tmp_path / "body.npz")
+    write_motion(tmp_path / "clip.bvh", _wave(body, T=4), body)
+    base = ["render", "--motion", str(tmp_path / "clip.bvh"), "--source", str(tmp_path / "body.npz"), "--target",
+            str(tmp_path / "body.npz")]
+    assert main(base + ["--beside-copy", "--sheet", str(tmp_path / "s.png"), "--frames", "0,2"]) == 0
+    with Image.open(tmp_path / "s.png") as im:
+        assert im.size == sheet_size(2, rows=3)
+        rgb = np.asarray(im.convert("RGB"))
+    H = rgb.shape[0]
+    assert (rgb[: H // 3] < 250).any() and (rgb[H // 3: 2 * H // 3] < 250).any()  # both upper rows drawn
+    capsys.readouterr()
+    assert main(base + ["--beside-copy", "--out", str(tmp_path / "o.gif")]) == 2
+    assert "--beside-copy" in capsys.readouterr().err and not (tmp_path / "o.gif").exists()
