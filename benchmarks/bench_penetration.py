@@ -6,7 +6,7 @@
 Poses ``--frames`` frames of the clip (the clip is looped when shorter; the rest T-pose when the
 BVH is absent) on the character, then times :func:`meshret.metrics.penetration.penetration` over
 chunks of ``--step`` frames (the arm / body split is prepared once, outside the timing, as
-:class:`~meshret.metrics.penetration.PenetrationRatio` does). Reported: median wall ms/frame and
+:class:`~meshret.metrics.accumulators.PenetrationRatio` does). Reported: median wall ms/frame and
 process CPU ms/frame over the chunks, the projected time for the whole clip, the mean ratio, and,
 on ``--exact-frames`` frames, the disagreement of the fast winding tree with brute-force winding
 numbers (all body triangles at every arm vertex) and the brute-force ms/frame.

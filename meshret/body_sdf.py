@@ -101,17 +101,29 @@ class BodySDF:
         T, P, _ = points.shape
         J = len(self.joints)
         R, t = A_R[:, self.joints], A_t[:, self.joints]  # (T, J, 3, 3), (T, J, 3)
-        # x_j = R_jᵀ (x − t_j), for every piece j: (J, T, P, 3)
-        local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
-        g = self._normalised(local)
-        s = torch.nn.functional.grid_sample(self.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
-                                            padding_mode="border").reshape(J, T, P)
-        m = torch.nn.functional.grid_sample(self.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
-                                            padding_mode="border").reshape(J, T, P)
-        # a piece outside its own region is pushed far out (PENALTY cm at m = 0), without gradient:
-        # the push-out follows the surface's distance field, not the region boundaries
-        penalty = (PENALTY * torch.relu(self.threshold - m) / self.threshold).detach()
-        return (s + penalty).min(0).values
+        with torch.no_grad():  # every piece, to find each point's nearest-surface piece
+            # x_j = R_jᵀ (x − t_j), for every piece j: (J, T, P, 3)
+            local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
+            g = self._normalised(local)
+            s = torch.nn.functional.grid_sample(self.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
+                                                padding_mode="border").reshape(J, T, P)
+            m = torch.nn.functional.grid_sample(self.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
+                                                padding_mode="border").reshape(J, T, P)
+            # a piece outside its own region is pushed far out (PENALTY cm at m = 0), without gradient:
+            # the push-out follows the surface's distance field, not the region boundaries
+            penalty = PENALTY * torch.relu(self.threshold - m) / self.threshold
+            best = (s + penalty).min(0)
+        if not (torch.is_grad_enabled() and (points.requires_grad or A_R.requires_grad or A_t.requires_grad)):
+            return best.values
+        # the min's gradient reaches only the winning piece: sample that piece alone, differentiably (the
+        # same value; the backward pass costs 1/J of sampling every piece)
+        j = best.indices  # (T, P)
+        R_j = torch.gather(R, 1, j[..., None, None].expand(T, P, 3, 3))  # (T, P, 3, 3)
+        t_j = torch.gather(t, 1, j[..., None].expand(T, P, 3))
+        local_j = torch.einsum("tpba,tpb->tpa", R_j, points - t_j)
+        s_j = torch.nn.functional.grid_sample(self.sdf, self._normalised(local_j).reshape(1, 1, 1, -1, 3),
+                                              align_corners=True, padding_mode="border").reshape(T, P)
+        return s_j + torch.gather(penalty, 0, j[None])[0]
 
     def inside(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor) -> torch.Tensor:
         """(T, P) bool: the posed points the fast query finds inside the body (no gradient)."""

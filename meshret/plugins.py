@@ -41,7 +41,7 @@ DISABLE_ENV = "MESHRET_NO_PLUGINS"
 BUILTIN_MODULES_BY_KIND = {"sensor layout": ("meshret.sensors",), "field": ("meshret.fields",),
                            "encoder": ("meshret.nets",), "discriminator": ("meshret.nets",),
                            "loss": ("meshret.losses",), "dataset": ("meshret.data.library",),
-                           "metric": ("meshret.metrics",)}
+                           "metric": ("meshret.metrics.accumulators", "meshret.metrics.joints")}
 #: All of them, in load order.
 BUILTIN_MODULES = tuple(dict.fromkeys(m for ms in BUILTIN_MODULES_BY_KIND.values() for m in ms))
 

@@ -12,7 +12,7 @@ Why not roma itself here: importing roma imports ``torch._dynamo`` (it wraps two
 with ``torch._dynamo.disable`` at import), about 1.8 s of every command's start on this CPU, while a
 whole ``meshret retarget`` should take 3 s (issue 18). The four conversions the commands need
 (:func:`_special_gramschmidt`, :func:`_rotmat_to_unitquat`, :func:`_unitquat_to_rotmat`,
-:func:`_rotvec_to_rotmat`) are therefore roma 1.8's own code (Copyright (c) 2020 NAVER Corp., 3-Clause
+:func:`_rotvec_to_rotmat`, and :func:`matrix_to_rotvec` for the jitter metric) are therefore roma 1.8's own code (Copyright (c) 2020 NAVER Corp., 3-Clause
 BSD License), copied with the batch flattening removed; ``tests/test_rotations_vs_libraries.py`` checks
 them against roma. Modules off the commands' start path (metrics, the procedural generator, the viewer)
 use roma directly.
@@ -75,6 +75,18 @@ def _rotvec_to_rotmat(rotvec: torch.Tensor, epsilon: float = 1e-6) -> torch.Tens
     one = torch.ones_like(xs)
     R_first_order = torch.stack([one, -zs, ys, zs, one, -xs, -ys, xs, one], dim=-1).reshape(shape)
     return torch.where((theta < epsilon)[..., None, None], R_first_order, R_rodrigues)
+
+
+def matrix_to_rotvec(R: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) rotations -> (..., 3) shortest-arc rotation vectors (rad): roma.rotmat_to_rotvec's formula
+    (via :func:`_rotmat_to_unitquat`; ``θ / sin θ`` by its Taylor series below 1e-3 rad of half angle)."""
+    q = _rotmat_to_unitquat(R)
+    q = q * ((q[..., 3:] > 0).to(q.dtype) * 2.0 - 1.0)  # w > 0: the angle in [0, π]
+    half = torch.atan2(torch.norm(q[..., :3], dim=-1), q[..., 3])
+    small = half.abs() < 1e-3
+    inv_sinc = torch.where(small, 1 + half ** 2 / 6 + 7 * half ** 4 / 360,
+                           half / torch.where(small, torch.ones_like(half), torch.sin(half)))
+    return (2.0 * inv_sinc)[..., None] * q[..., :3]
 
 
 def matrix_to_6d(R: torch.Tensor) -> torch.Tensor:

@@ -118,3 +118,33 @@ def test_push_out_moves_the_arm_not_the_body():
     s.sum().backward()
     assert p.grad[0, 0, 2] > 0.8  # d s / d z: out through the front (+Z)
     assert A_R.grad is None and A_t.grad is None
+
+
+def test_query_gradient_through_the_winning_piece_equals_the_min_over_all_pieces():
+    """The query samples every piece without gradient and then only each point's winning piece with it;
+    value and gradient equal the plain min over all pieces (computed here the direct way)."""
+    from meshret.body_sdf import PENALTY
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("average", seed=0)
+    sdf = body_sdf(ch)
+    R, root = _arms_into_the_belly(4)
+    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
+    pts = (ch.vertices[::7][None] + torch.randn(4, 1, 3, generator=torch.Generator().manual_seed(0))).requires_grad_(True)
+    fast = sdf.query(pts, A_R, A_t)
+    (g_fast,) = torch.autograd.grad(fast.sum(), pts)
+
+    Rj, tj = A_R[:, sdf.joints], A_t[:, sdf.joints]
+    local = torch.einsum("tjba,tpb->jtpa", Rj, pts) - torch.einsum("tjba,tjb->jta", Rj, tj)[:, :, None]
+    g = sdf._normalised(local)
+    J, T, P = len(sdf.joints), *pts.shape[:2]
+    s = torch.nn.functional.grid_sample(sdf.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
+                                        padding_mode="border").reshape(J, T, P)
+    m = torch.nn.functional.grid_sample(sdf.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
+                                        padding_mode="border").reshape(J, T, P)
+    ref = (s + (PENALTY * torch.relu(sdf.threshold - m) / sdf.threshold).detach()).min(0).values
+    (g_ref,) = torch.autograd.grad(ref.sum(), pts)
+    assert torch.allclose(fast, ref, atol=1e-5)
+    assert torch.allclose(g_fast, g_ref, atol=1e-5)
+    assert (fast < 0).any() and (fast > 0).any()

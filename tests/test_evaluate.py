@@ -258,12 +258,14 @@ def test_cli_reports_hand_cosine_and_torso_deviation_per_pair_and_pooled(tiny_da
             assert got["hand_cosine"]["n"] == got["torso_deviation"]["n"] == motion.num_frames
             if row == "Copy":
                 assert got["torso_deviation_max"]["value"] == 0.0  # Copy is the reference of the torso
-            else:
-                moved.append(got["torso_deviation_max"]["value"])
+                copy_cos = got["hand_cosine"]["value"]
+            else:  # refinement keeps the hips and spine (0°) and moves the arms: the hand column changes
+                assert got["torso_deviation_max"]["value"] < 1e-2
+                moved.append(abs(got["hand_cosine"]["value"] - copy_cos))
         src_row = pair["rows"]["Source"]
         assert src_row["hand_cosine"]["value"] == pytest.approx(1.0, abs=1e-6)
         assert src_row["torso_deviation_max"]["value"] == 0.0
-    assert max(moved) > 0.01  # refinement moves the spine: the column is not a constant
+    assert max(moved) > 1e-4  # the hand-direction column is not a constant
     # pooled: one pair a split, so each split holds its pair's values; the average is their mean
     for key in ("hand_cosine", "torso_deviation", "torso_deviation_max"):
         for row in ("Copy", "Copy+refine2"):

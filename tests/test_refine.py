@@ -170,3 +170,56 @@ def test_adaptive_gains_rise_while_the_arms_are_inside_and_hand_directions_keep_
     assert after["penetration"] < 0.5 * before["penetration"]
     assert after["hand_cosine"] >= before["hand_cosine"] - 0.01
     assert after["torso_max"] < 1e-2
+
+
+def test_focus_sample_picks_the_vertices_inside_most_often_and_weights_keep_the_arms_mean():
+    """``focus_sample`` returns arm vertices the motion puts inside the body (the fast query), the most
+    frequent first; a focused RefinePair's sample weights average 1 and weigh an even sample (which stands
+    for several vertices) above a focused one, so the push-out still estimates the whole arm's share."""
+    from types import SimpleNamespace
+
+    from meshret.body_sdf import body_sdf
+    from meshret.kinematics import expand_points, forward_kinematics, lbs_points, skinning_transforms
+    from meshret.rotations import matrix_to_6d
+    from meshret.skeleton import CANONICAL_PARENTS
+    from meshret.procedural.bodies import make_character
+    from meshret.refine import RefineOptions
+    from meshret.refine.terms import RefinePair, arm_sample, focus_sample
+    from tests.test_body_sdf import _arms_into_the_belly
+
+    ch = make_character("average", seed=0)
+    sdf = body_sdf(ch)
+    R, root = _arms_into_the_belly()
+    picked = focus_sample(ch, sdf, R, root, 40, every=1)
+    assert 0 < len(picked) <= 40
+    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
+    inside = sdf.query(lbs_points(expand_points(ch.vertices[picked], ch.weights[picked]), A_R, A_t), A_R, A_t) < 0
+    counts = inside.sum(0)
+    assert (counts > 0).all() and bool((counts[:-1] >= counts[1:]).all())
+    assert focus_sample(ch, sdf, R, root, 0).numel() == 0
+
+    pair = SimpleNamespace(target=ch, sdf=sdf, root=root, opts=RefineOptions(n_focus=40))
+    pair.arm_index = arm_sample(ch, 200)  # RefinePair.focus on a bare record: only what it reads
+    pair.even = torch.ones(len(pair.arm_index), dtype=torch.bool)
+    RefinePair.focus(pair, matrix_to_6d(R))
+    assert pair.sample_weight.mean() == pytest.approx(1.0, abs=1e-5)
+    assert len(pair.arm_index) > int(pair.even.sum())
+    assert pair.sample_weight[pair.even].min() > pair.sample_weight[~pair.even].max()
+
+
+def test_the_refinements_adam_steps_as_torch_optim_adam():
+    from meshret.refine.loop import _Adam
+
+    g = torch.Generator().manual_seed(5)
+    a = torch.randn(7, 22, 6, generator=g).requires_grad_(True)
+    b = a.detach().clone().requires_grad_(True)
+    mine, ref = _Adam(a, 0.05), torch.optim.Adam([b], lr=0.05)
+    target = torch.randn(7, 22, 6, generator=g)
+    for _ in range(25):
+        for p in (a, b):
+            p.grad = None
+            ((p - target) ** 3).abs().sum().backward()
+        mine.step()
+        ref.step()
+    assert torch.allclose(a, b, atol=1e-5)

@@ -48,11 +48,22 @@ def test_rotvec_matches_roma_including_small_angles():
     assert torch.equal(rot._rotvec_to_rotmat(rv.reshape(11, 11, 3)), roma.rotvec_to_rotmat(rv).reshape(11, 11, 3, 3))
 
 
+def test_rotvec_from_matrix_matches_roma():
+    g = torch.Generator().manual_seed(4)
+    rv = torch.cat([torch.randn(200, 3, generator=g), torch.randn(20, 3, generator=g) * 1e-5, torch.zeros(1, 3)])
+    rv = rv * (torch.rand(221, 1, generator=g) * 3.1 / rv.norm(dim=-1, keepdim=True).clamp(min=1e-12)).clamp(max=1.0)
+    R = roma.rotvec_to_rotmat(rv)
+    assert torch.allclose(rot.matrix_to_rotvec(R), roma.rotmat_to_rotvec(R), atol=1e-6)
+    assert torch.allclose(rot.matrix_to_rotvec(R.double()), rv.double(), atol=1e-6)
+    assert rot.matrix_to_rotvec(R.reshape(13, 17, 3, 3)).shape == (13, 17, 3)
+
+
 def test_importing_the_retarget_path_does_not_import_roma_or_dynamo():
+    """Nor the refinement's (``--refine``): its metric functions come without torchmetrics (1.5-2.4 s)."""
     import subprocess
     import sys
 
-    code = ("import sys, meshret.retarget, meshret.inference, meshret.rotations, meshret.io.bvh; "
+    code = ("import sys, meshret.retarget, meshret.inference, meshret.rotations, meshret.io.bvh, meshret.refine; "
             "print(sorted(m for m in ('roma', 'torch._dynamo', 'lightning', 'torchmetrics', 'scipy.spatial', 'trimesh') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()

@@ -23,8 +23,6 @@ mesh is invalid); a sensor paired with itself is skipped.
 from __future__ import annotations
 
 import torch
-from ..registry import METRICS
-from .inputs import ClipMetric, MetricInputs
 
 #: A source contact: a hand-body sensor pair closer than this many arm radii (the arm diameter).
 CONTACT_RADII = 2.0
@@ -144,47 +142,3 @@ def kept_contacts_per_frame(src_pos, tgt_pos, observers, targets, valid_src=None
     T = torch.as_tensor(src_pos).shape[-3]
     kept = (b - a).abs() <= tolerance
     return torch.bincount(frame[kept], minlength=T), torch.bincount(frame, minlength=T)
-
-
-@METRICS.register("contact_error")
-class ContactError(ClipMetric):
-    """Contact Error accumulated over clips: sum of per-pair errors over the number of contact pairs.
-
-    ``update(src_pos, tgt_pos, observers, targets, valid_src, valid_tgt, radius_src, radius_tgt)``
-    with the arguments of :func:`contact_error`. ``compute()`` is 0 when no contact was seen;
-    ``pairs`` holds the count.
-    """
-
-    is_differentiable = False
-    higher_is_better = False
-    full_state_update = False
-    needs = ("src_sensors", "tgt_sensors", "observers", "targets", "radius_src", "radius_tgt")
-    label, unit = "Contact Error", "arm radii squared"
-    count_state = "pairs"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.add_state("error_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("pairs", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
-
-    def update(self, src_pos, tgt_pos, observers, targets, valid_src=None, valid_tgt=None,
-               radius_src: float = 1.0, radius_tgt: float = 1.0) -> None:
-        a, b = contact_distances(torch.as_tensor(src_pos).detach().cpu(), torch.as_tensor(tgt_pos).detach().cpu(),
-                                 observers, targets,
-                                 None if valid_src is None else torch.as_tensor(valid_src).cpu(),
-                                 None if valid_tgt is None else torch.as_tensor(valid_tgt).cpu(),
-                                 float(radius_src), float(radius_tgt))
-        self.error_sum += lost_contact_errors(a, b).double().sum().to(self.error_sum.device)
-        self.pairs += a.numel()
-
-    def update_inputs(self, x: MetricInputs) -> None:
-        """Clip by clip (each with its own radii and validity)."""
-        for b in range(x.src_sensors.shape[0]):
-            self.update(x.src_sensors[b], x.tgt_sensors[b], x.observers, x.targets,
-                        None if x.valid_src is None else x.valid_src[b], None if x.valid_tgt is None else x.valid_tgt[b],
-                        float(x.radius_src[b]), float(x.radius_tgt[b]))
-
-    def compute(self) -> torch.Tensor:
-        if self.pairs == 0:
-            return torch.tensor(0.0)
-        return (self.error_sum / self.pairs).float()

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import torch
 
-from ..registry import METRICS
-from .inputs import MetricInputs, PooledMean
 
 
 def joint_accelerations(positions: torch.Tensor, fps: float) -> torch.Tensor:
@@ -49,33 +47,11 @@ def jitter(positions: torch.Tensor, height, fps: float = 30.0) -> torch.Tensor:
 
 def rotation_jitter(global_rotations: torch.Tensor, fps: float = 30.0) -> torch.Tensor:
     """(*B, T, J, 3, 3) global joint rotations -> mean angular acceleration magnitude, rad/s² (see the module)."""
-    import roma
+    from ..rotations import matrix_to_rotvec
 
     G = torch.as_tensor(global_rotations, dtype=torch.float32)
     if G.shape[-4] < 3:
         return G.new_zeros(())
     rel = G[..., 1:, :, :, :] @ G[..., :-1, :, :, :].transpose(-1, -2)  # world-frame step rotations
-    omega = roma.rotmat_to_rotvec(rel) * float(fps)  # (*B, T-1, J, 3) rad/s
+    omega = matrix_to_rotvec(rel) * float(fps)  # (*B, T-1, J, 3) rad/s
     return ((omega[..., 1:, :, :] - omega[..., :-1, :, :]).norm(dim=-1) * float(fps)).mean()
-
-
-@METRICS.register("jitter")
-class Jitter(PooledMean):
-    """``update(positions, height, fps)`` with (*B, T, J, 3) global joint positions; mean over joints and frames."""
-
-    is_differentiable = True
-    higher_is_better = False
-    full_state_update = False
-    needs = ("joints", "height")
-    label, unit = "Jitter", "1/s^2 (joint acceleration over height)"
-
-    def __init__(self, fps: float = 30.0, **kwargs):
-        super().__init__(**kwargs)
-        self.fps = fps
-
-    def update(self, positions: torch.Tensor, height, fps: float | None = None) -> None:
-        self.add_values(jitter_values(torch.as_tensor(positions).detach().cpu(), torch.as_tensor(height).detach().cpu(),
-                                      self.fps if fps is None else fps))
-
-    def update_inputs(self, x: MetricInputs) -> None:
-        self.update(x.joints, x.height, x.fps)

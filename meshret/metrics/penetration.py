@@ -39,8 +39,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..registry import METRICS
-from .inputs import ClipMetric, MetricInputs
 from ..skeleton import ARM_PARTS
 from .winding import WindingTree, spatial_order
 
@@ -253,58 +251,3 @@ def penetration_mask(posed, faces, parts, arm_radius=None, **kwargs) -> torch.Te
 def penetration_ratio(posed, faces, parts, arm_radius=None, **kwargs) -> torch.Tensor:
     """(T,) penetrated arm vertices over all arm vertices, per frame; see :func:`penetration`."""
     return penetration(posed, faces, parts, arm_radius, **kwargs).ratio
-
-
-@METRICS.register("penetration")
-class PenetrationRatio(ClipMetric):
-    """Mean over frames of the per-frame penetration ratio (paper appendix B), lower is better.
-
-    ``update(character, posed_vertices)`` with (T, V, 3) or (B, T, V, 3) vertices posed on that
-    character; the arm / body split is prepared once per character (from its rest mesh).
-    """
-
-    is_differentiable = False
-    higher_is_better = False
-    full_state_update = False
-    any_of = ("penetration", "vertices")
-    label, unit, scale = "Penetration (%)", "% of arm vertices inside the body, mean over frames", 100.0
-    count_state = "frames"
-
-    def __init__(self, beta: float = 1.5, **kwargs):
-        super().__init__(**kwargs)
-        self.beta = beta
-        self.add_state("ratio_sum", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("frames", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
-        self._splits: dict[str, BodySplit] = {}
-
-    def _split(self, character) -> BodySplit:
-        key = character.digest()
-        if key not in self._splits:
-            self._splits[key] = split_body(character.faces, character.parts, character.vertices)
-        return self._splits[key]
-
-    def update(self, character=None, posed_vertices: torch.Tensor | None = None, ratios=None) -> None:
-        """Measure ``posed_vertices`` on ``character``, or pool per-frame ``ratios`` measured before."""
-        if ratios is not None:
-            r = torch.as_tensor(ratios).detach().cpu().reshape(-1)
-        else:
-            posed = torch.as_tensor(posed_vertices).detach().float().cpu().reshape(-1, character.num_vertices, 3)
-            r = penetration(posed, character.faces, character.parts, character.arm_radius,
-                            split=self._split(character), beta=self.beta).ratio
-        self.ratio_sum += r.double().sum().to(self.ratio_sum.device)
-        self.frames += r.shape[0]
-
-    def update_inputs(self, x: MetricInputs) -> None:
-        """Measured ratios (``x.penetration``) are pooled as they are; else ``x.vertices`` are measured."""
-        if x.penetration is not None:
-            self.update(ratios=x.penetration)
-            return
-        if x.characters is None:
-            raise ValueError("penetration: posed vertices need their characters (MetricInputs.characters)")
-        for character, verts in zip(x.characters, x.vertices):
-            self.update(character, verts)
-
-    def compute(self) -> torch.Tensor:
-        if self.frames == 0:
-            return torch.tensor(0.0)
-        return (self.ratio_sum / self.frames).float()

@@ -14,8 +14,8 @@ Penetration, contacts and jitter are blind to a body folded forward: refinement 
   Report its maximum and mean over frames: an upright source must stay upright.
 
 Registered in :data:`meshret.registry.METRICS` (the evaluation table's columns): ``hand_cosine``
-(:class:`HandDirectionCosine`, mean over frames), ``torso_deviation`` (:class:`TorsoDeviation`, mean over
-frames of the per-frame largest angle, degrees) and ``torso_deviation_max`` (:class:`TorsoDeviationMax`,
+(:class:`~.accumulators.HandDirectionCosine`, mean over frames), ``torso_deviation`` (:class:`~.accumulators.TorsoDeviation`, mean over
+frames of the per-frame largest angle, degrees) and ``torso_deviation_max`` (:class:`~.accumulators.TorsoDeviationMax`,
 the largest over frames). They read the source clip's joints on the source and the global rotations of
 the row and of Copy, which ``meshret evaluate`` provides and the task's validation does not (there
 they are left out).
@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import torch
 
-from ..registry import METRICS
 from ..skeleton import JOINT_INDEX
-from .inputs import ClipMetric, MetricInputs, PooledMean
 
 #: Joints whose global orientation :func:`torso_deviation` compares with Copy's.
 TORSO_JOINTS: tuple[str, ...] = ("Hips", "Spine", "Spine1", "Spine2")
@@ -80,56 +78,5 @@ def posture_summary(source_joints, target_joints, global_rot, copy_global_rot) -
             "torso_dev_mean": float(dev.mean()) if dev.numel() else 0.0}
 
 
-class _FrameMean(PooledMean):
-    """The mean over frames of ``measure(*inputs)``, the inputs being the :class:`MetricInputs` fields
-    named in ``needs`` (in that order), giving (B, T)."""
-
-    measure = None
-
-    def update_inputs(self, x: MetricInputs) -> None:
-        self.add_values(self.measure(*(getattr(x, name) for name in self.needs)))
-
-
-@METRICS.register("hand_cosine")
-class HandDirectionCosine(_FrameMean):
-    """:func:`hand_direction_cosine_per_frame` of the row's joints against the source clip's, mean over frames."""
-
-    measure, needs, higher_is_better = staticmethod(hand_direction_cosine_per_frame), ("src_joints", "joints"), True
-    label, unit = "Hand cos", "cosine with the source (1: same)"
-
-
-@METRICS.register("torso_deviation")
-class TorsoDeviation(_FrameMean):
-    """:func:`torso_deviation` of the row's global rotations from Copy's, mean over frames (degrees)."""
-
-    measure, needs = staticmethod(torso_deviation), ("global_rotations", "copy_global_rotations")
-    label, unit, higher_is_better = "Torso dev", "degrees from Copy, mean over frames", False
-
-
-@METRICS.register("torso_deviation_max")
-class TorsoDeviationMax(ClipMetric):
-    """:func:`torso_deviation` of the row's global rotations from Copy's, the largest over frames (degrees)."""
-
-    higher_is_better = False
-    full_state_update = False
-    needs = ("global_rotations", "copy_global_rotations")
-    label, unit = "Torso dev max", "degrees from Copy, largest frame"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.add_state("value_max", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="max")
-        self.add_state("count", default=torch.tensor(0, dtype=torch.int64), dist_reduce_fx="sum")
-
-    def update_inputs(self, x: MetricInputs) -> None:
-        v = torso_deviation(x.global_rotations, x.copy_global_rotations).detach().double().cpu()
-        if v.numel():
-            self.value_max = torch.maximum(self.value_max, v.max().to(self.value_max.device))
-        self.count += v.numel()
-
-    def compute(self) -> torch.Tensor:
-        return self.value_max.float()
-
-
 __all__ = ["TORSO_JOINTS", "hand_vectors", "hand_direction_cosine", "hand_direction_cosine_per_frame",
-           "rotation_angle_deg", "torso_deviation", "posture_summary", "HandDirectionCosine", "TorsoDeviation",
-           "TorsoDeviationMax"]
+           "rotation_angle_deg", "torso_deviation", "posture_summary"]

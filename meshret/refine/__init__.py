@@ -22,8 +22,10 @@ a viewer sees of the source:
   its own body counts as touching the surface, see :func:`contact_term`), Huber beyond
   ``contact_huber`` radii (a pair Copy left far apart pulls no harder than one nearly kept, so it does not
   drag the arm into a thin body);
-- ``inside``: arm vertices (a sample, every ``frame_stride``-th frame) inside the target's body are
-  pushed out to ``margin`` cm beyond the surface. The query is the fast signed-distance grid of
+- ``inside``: arm vertices (every ``frame_stride``-th frame) inside the target's body are pushed out
+  to ``margin`` cm beyond the surface: ``n_arm`` spread evenly over the arm and the ``n_focus`` that the
+  starting motion puts inside most often (penetration sits on few vertices, the armpit's:
+  :func:`~meshret.refine.terms.focus_sample`). The query is the fast signed-distance grid of
   :mod:`meshret.body_sdf` (built once per character, cached), with the body's transforms detached:
   the push moves the arm to the surface, never the body away from it;
 - ``smooth`` (joint accelerations over the height) and ``curve`` (the correction's own second
@@ -32,10 +34,10 @@ a viewer sees of the source:
   (end effectors' global rotations as the source's): small regularisers;
 - ``adaptive`` gains (on by default): on every step the push-out's weight grows by ``adapt_rate``
   while the step's share of inside arm samples is above ``inside_goal`` × the start's (on the same
-  frames), and the contacts' weight while their term is above ``contact_goal`` × the start's; each
-  falls back by the rate's square root once met, between 1 and ``adapt_max`` × the base weight. One
-  fixed balance of push-out against contacts cannot fit both a crossed-arms clip on a bulky body and
-  a clean clip on a thin one (issue 15's benchmark: 10 of 15 pairs with the best fixed weights, 12
+  frames, the even sample), and the contacts' weight while their term is above ``contact_goal`` ×
+  the start's; each falls back by the rate's square root once met, between 1 and ``adapt_max`` × the
+  base weight. One fixed balance of push-out against contacts cannot fit both a crossed-arms clip on
+  a bulky body and a clean clip on a thin one (issue 15's benchmark: 10 of 15 pairs with the best fixed weights, 13
   with the gains);
 - ``dmi``: the paper's DMI consistency with the source's cleaned field — off by default (weight 0):
   on a whole clip it costs more than all other terms together, and the explicit hand, contact and

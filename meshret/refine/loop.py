@@ -28,7 +28,7 @@ SPINE = ("Spine", "Spine1", "Spine2")
 #: ``rec`` factors of joints that should move little (the torso's lean changes what the motion means).
 STIFF_JOINTS = {"Spine": 10.0, "Spine1": 10.0, "Spine2": 10.0}
 DEFAULT_WEIGHTS = {"dmi": 0.0, "rec": 0.05, "ef": 0.5, "smooth": 3000.0, "inside": 2000.0, "contact": 40.0,
-                   "curve": 10000.0, "hand_dir": 4.0, "hand_keep": 10.0, "hand_torso": 50.0, "torso": 3.0}
+                   "curve": 10000.0, "hand_dir": 4.0, "hand_keep": 60.0, "hand_torso": 50.0, "torso": 3.0}
 
 @dataclass
 class RefineOptions:
@@ -43,7 +43,8 @@ class RefineOptions:
     weights: dict = field(default_factory=dict)  #: overrides of :data:`DEFAULT_WEIGHTS`
     smooth_init: bool = True  #: start the curve as a low-passed spline fit of the starting motion
     frame_stride: int = 5  #: each step sees every k-th frame, the offset rotating (knots are 5 frames apart)
-    n_arm: int = 200  #: arm vertices sampled for the push-out
+    n_arm: int = 200  #: arm vertices sampled evenly for the push-out
+    n_focus: int = 100  #: and those the starting motion puts inside most often (:func:`~meshret.refine.terms.focus_sample`)
     margin: float = 0.5  #: cm beyond the surface the push-out aims at
     contact_slack: float = 0.1  #: arm radii a contact pair may drift for free
     contact_huber: float | None = 2.0  #: arm radii beyond which a contact pair's pull is constant (Huber)
@@ -88,6 +89,28 @@ class _Progress:
 
     def close(self) -> None:
         self.bar.close()
+
+
+class _Adam:
+    """Adam (Kingma & Ba 2015; torch.optim.Adam's defaults: betas 0.9/0.999, eps 1e-8) on one tensor.
+
+    Written out because ``torch.optim``'s first optimizer imports ``torch._dynamo``: 1.2-1.7 s of a
+    ``meshret retarget --refine`` that takes 10 s in all. Tested against ``torch.optim.Adam``.
+    """
+
+    def __init__(self, param: torch.Tensor, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.param, self.lr, (self.b1, self.b2), self.eps = param, lr, betas, eps
+        self.m, self.v, self.k = torch.zeros_like(param), torch.zeros_like(param), 0
+
+    @torch.no_grad()
+    def step(self) -> None:
+        g = self.param.grad
+        self.k += 1
+        self.m.mul_(self.b1).add_(g, alpha=1 - self.b1)
+        self.v.mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
+        m_hat = self.m / (1 - self.b1 ** self.k)
+        v_hat = self.v / (1 - self.b2 ** self.k)
+        self.param.sub_(self.lr * m_hat / (v_hat.sqrt() + self.eps))
 
 
 def format_summary(before: dict, after: dict) -> str:
@@ -165,9 +188,10 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
     dmi_terms = None
     if w.get("dmi", 0.0) > 0 and bank is not None and field_ is not None:
         dmi_terms = dmi_term(source_motion, bank, field_)
+    pair.focus(q_start)
     before = pair.figures(q_start) if progress or report is not None else None
     bar.stage("goals", "(Copy's torso, the source's hands and contacts)", next_name="steps")
-    opt = torch.optim.Adam([delta], lr=opts.lr)
+    opt = _Adam(delta, opts.lr)
     history: list[float] = []
     t_steps = time.perf_counter()
     stride = max(1, min(opts.frame_stride, T // 3))
@@ -194,7 +218,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
         if w["curve"] > 0 and delta.shape[0] > 2:
             terms["curve"] = (delta[2:] - 2 * delta[1:-1] + delta[:-2]).pow(2).sum((-1, -2)).mean()
         loss = sum(w[k] * v for k, v in terms.items() if w.get(k, 0.0) > 0)
-        opt.zero_grad()
+        delta.grad = None
         loss.backward()
         opt.step()
         history.append(float(sum(base_w[k] * v.detach() for k, v in terms.items() if base_w.get(k, 0.0) > 0)))

@@ -23,14 +23,39 @@ _HANDS = (JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"])
 
 
 
-def arm_sample(target, n_arm: int) -> torch.Tensor:
-    """(A,) indices of up to ``n_arm`` arm vertices, those bound to the shoulders/chest left out (they sit
-    on the shoulder cut, where no rotation of the arm moves them out)."""
+def _arm_candidates(target, attached_max: float) -> torch.Tensor:
+    """(V,) bool: arm vertices bound less than ``attached_max`` to the shoulders and chest."""
     parts, w = target.parts, target.weights
     arm = (parts == ARM_PARTS[0]) | (parts == ARM_PARTS[1])
-    attached = w[:, [JOINT_INDEX[n] for n in ("LeftShoulder", "RightShoulder", "Spine2")]].sum(1) > 0.3
-    idx = (arm & ~attached).nonzero()[:, 0]
+    attached = w[:, [JOINT_INDEX[n] for n in ("LeftShoulder", "RightShoulder", "Spine2")]].sum(1) > attached_max
+    return arm & ~attached
+
+
+def arm_sample(target, n_arm: int) -> torch.Tensor:
+    """(A,) indices of up to ``n_arm`` arm vertices, spread evenly over the mesh's order, those bound to
+    the shoulders/chest left out (they sit on the shoulder cut, where no rotation of the arm moves them out)."""
+    idx = _arm_candidates(target, 0.3).nonzero()[:, 0]
     return idx[:: max(1, len(idx) // n_arm)]
+
+
+def focus_sample(target, sdf, R: torch.Tensor, root: torch.Tensor, n_focus: int, every: int = 4) -> torch.Tensor:
+    """(F,) indices of up to ``n_focus`` arm vertices that the motion ``R`` (T, 22, 3, 3), ``root`` (T, 3)
+    puts inside the body on the most frames (every ``every``-th frame, the fast query), most often first.
+
+    Penetration concentrates on few vertices: on Hip Hop → AJ after refinement, 5 % of the arm's
+    vertices (the armpit's, bound 60-100 % to the upper arm) held 90 % of the inside vertex-frames, and
+    an even sample of 229 of the 934 held 14 %. Vertices bound up to half to the chest count here.
+    """
+    idx = _arm_candidates(target, 0.5).nonzero()[:, 0]
+    if n_focus <= 0 or len(idx) == 0:
+        return idx[:0]
+    with torch.no_grad():
+        g_rot, g_pos = forward_kinematics(R[::every], root[::every], target.skeleton.offsets, CANONICAL_PARENTS)
+        A_R, A_t = skinning_transforms(g_rot, g_pos, target.rest_joints)
+        pts = expand_points(target.vertices[idx], target.weights[idx])
+        count = (sdf.query(lbs_points(pts, A_R, A_t), A_R, A_t) < 0).sum(0)
+    order = count.argsort(descending=True)[:n_focus]
+    return idx[order[count[order] > 0]]
 
 
 class RefinePair:
@@ -62,6 +87,9 @@ class RefinePair:
         self.sdf = body_sdf(target, opts.sdf_voxel)
         self.arm_index = arm_sample(target, opts.n_arm)
         self.arm = expand_points(target.vertices[self.arm_index], target.weights[self.arm_index])
+        self.arm_even = self.arm  #: the even sample: the summary's figure (the pushed sample may be focused)
+        self.even = torch.ones(len(self.arm_index), dtype=torch.bool)  #: which pushed samples are the even ones
+        self.sample_weight = torch.ones(len(self.arm_index))  #: each pushed sample's share of the arm (mean 1)
         self.offsets, self.rest = target.skeleton.offsets, target.rest_joints
         self.h = float(target.height)
         # goals: the source's hand vectors, its hands in its chest frame (scaled), Copy's torso
@@ -81,6 +109,21 @@ class RefinePair:
         self.ee = [JOINT_INDEX[n] for n in END_EFFECTORS]
         with torch.no_grad():
             self.glob_src_ee = global_rotations(q_src, self.ee)
+
+    def focus(self, q: torch.Tensor) -> None:
+        """Add to the pushed arm sample the ``n_focus`` vertices the (T, 22, 6) motion ``q`` puts inside the
+        body most often (:func:`focus_sample`)."""
+        extra = focus_sample(self.target, self.sdf, rotation_6d_to_matrix(q), self.root, self.opts.n_focus)
+        index = torch.unique(torch.cat([self.arm_index, extra]))
+        if len(index) > len(self.arm_index):
+            self.even = torch.isin(index, self.arm_index)
+            # stratified: an even sample stands for the arm vertices between it and the next, a focused
+            # one for itself, so the push-out's mean estimates the whole arm's (the metric's) penetration
+            per_even = int(_arm_candidates(self.target, 0.3).sum()) / max(int(self.even.sum()), 1)
+            w = torch.where(self.even, torch.tensor(per_even), torch.tensor(1.0))
+            self.sample_weight = w / w.mean()
+            self.arm_index = index
+            self.arm = expand_points(self.target.vertices[index], self.target.weights[index])
 
     def contact_sensors(self, R: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
         """(T, 22, 3, 3) rotations, (T, 3) root -> (T, S, 3) the target's contact sensors, posed."""
@@ -121,8 +164,9 @@ class RefinePair:
             s = self.sdf.query(x, A_R.detach(), A_t.detach())  # the body is the fixed reference
             d = torch.relu(o.margin - s) / self.r_tgt
             eps = 0.05  # pseudo-Huber: a shallow vertex pushed as firmly as a deep one (the metric counts)
-            t["inside"] = (((d ** 2 + eps ** 2).sqrt() - eps) * (d > 0)).mean()
-            t["inside_share"] = (s < 0).float().mean().detach()  # a figure, not a term (no weight)
+            t["inside"] = (((d ** 2 + eps ** 2).sqrt() - eps) * (d > 0) * self.sample_weight).mean()
+            # a figure, not a term (no weight): the arm's inside share, estimated from the stratified sample
+            t["inside_share"] = ((s < 0).float() * self.sample_weight).mean().detach()
         return t
 
     def figures(self, q: torch.Tensor) -> dict:
@@ -133,7 +177,7 @@ class RefinePair:
             R = rotation_6d_to_matrix(q)
             g_rot, g_pos = forward_kinematics(R, self.root, self.offsets, CANONICAL_PARENTS)
             A_R, A_t = skinning_transforms(g_rot[::2], g_pos[::2], self.rest)
-            inside = self.sdf.inside(lbs_points(self.arm, A_R, A_t), A_R, A_t)
+            inside = self.sdf.inside(lbs_points(self.arm_even, A_R, A_t), A_R, A_t)
             kept, pairs = kept_contacts_per_frame(self.src_sensors[:, :, 0], self.contact_sensors(R, self.root), self.hand_idx,
                                                   self.body_idx, self.c_src["sensor_valid"][0],
                                                   self.c_tgt["sensor_valid"][0], self.r_src, self.r_tgt)
