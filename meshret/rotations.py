@@ -12,10 +12,10 @@ Why not roma itself here: importing roma imports ``torch._dynamo`` (it wraps two
 with ``torch._dynamo.disable`` at import), about 1.8 s of every command's start on this CPU, while a
 whole ``meshret retarget`` should take 3 s (issue 18). The four conversions the commands need
 (:func:`_special_gramschmidt`, :func:`_rotmat_to_unitquat`, :func:`_unitquat_to_rotmat`,
-:func:`_rotvec_to_rotmat`, and :func:`matrix_to_rotvec` for the jitter metric) are therefore roma 1.8's own code (Copyright (c) 2020 NAVER Corp., 3-Clause
-BSD License), copied with the batch flattening removed; ``tests/test_rotations_vs_libraries.py`` checks
-them against roma. Modules off the commands' start path (metrics, the procedural generator, the viewer)
-use roma directly.
+:func:`_rotvec_to_rotmat`, and :func:`matrix_to_rotvec` for the jitter metric, which refinement's summary
+reports) are therefore roma 1.8's own code (Copyright (c) 2020 NAVER Corp., 3-Clause BSD License),
+copied with the batch flattening removed; ``tests/test_rotations_vs_libraries.py`` checks them against
+roma. Modules off the commands' start path (the procedural generator, the viewer) use roma directly.
 """
 
 from __future__ import annotations

@@ -131,7 +131,8 @@ def test_query_gradient_through_the_winning_piece_equals_the_min_over_all_pieces
     R, root = _arms_into_the_belly(4)
     g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
     A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
-    pts = (ch.vertices[::7][None] + torch.randn(4, 1, 3, generator=torch.Generator().manual_seed(0))).requires_grad_(True)
+    jitter = torch.randn(4, 1, 3, generator=torch.Generator().manual_seed(0))
+    pts = (ch.vertices[::7][None] + jitter).requires_grad_(True)
     fast = sdf.query(pts, A_R, A_t)
     (g_fast,) = torch.autograd.grad(fast.sum(), pts)
 

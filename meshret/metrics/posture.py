@@ -13,10 +13,11 @@ Penetration, contacts and jitter are blind to a body folded forward: refinement 
   (the source's local rotations on the target, whose global torso orientation is the source's).
   Report its maximum and mean over frames: an upright source must stay upright.
 
-Registered in :data:`meshret.registry.METRICS` (the evaluation table's columns): ``hand_cosine``
-(:class:`~.accumulators.HandDirectionCosine`, mean over frames), ``torso_deviation`` (:class:`~.accumulators.TorsoDeviation`, mean over
-frames of the per-frame largest angle, degrees) and ``torso_deviation_max`` (:class:`~.accumulators.TorsoDeviationMax`,
-the largest over frames). They read the source clip's joints on the source and the global rotations of
+Registered in :data:`meshret.registry.METRICS` (the evaluation table's columns; the classes are in
+:mod:`.accumulators`): ``hand_cosine`` (:class:`~.accumulators.HandDirectionCosine`, mean over frames),
+``torso_deviation`` (:class:`~.accumulators.TorsoDeviation`, mean over frames of the per-frame largest
+angle, degrees) and ``torso_deviation_max`` (:class:`~.accumulators.TorsoDeviationMax`, the largest over
+frames). They read the source clip's joints on the source and the global rotations of
 the row and of Copy, which ``meshret evaluate`` provides and the task's validation does not (there
 they are left out).
 """

@@ -33,12 +33,12 @@ a viewer sees of the source:
 - ``rec`` (distance to the starting rotations, the spine stiffer, :data:`STIFF_JOINTS`) and ``ef``
   (end effectors' global rotations as the source's): small regularisers;
 - ``adaptive`` gains (on by default): on every step the push-out's weight grows by ``adapt_rate``
-  while the step's share of inside arm samples is above ``inside_goal`` × the start's (on the same
-  frames, the even sample), and the contacts' weight while their term is above ``contact_goal`` ×
+  while the arm's inside share (the stratified sample's estimate) is above ``inside_goal`` × the
+  start's on the same frames, and the contacts' weight while their term is above ``contact_goal`` ×
   the start's; each falls back by the rate's square root once met, between 1 and ``adapt_max`` × the
   base weight. One fixed balance of push-out against contacts cannot fit both a crossed-arms clip on
-  a bulky body and a clean clip on a thin one (issue 15's benchmark: 10 of 15 pairs with the best fixed weights, 13
-  with the gains);
+  a bulky body and a clean clip on a thin one (issue 15's benchmark: 10 of 15 pairs with the best
+  fixed weights, 13 with the gains, the focused sample and the hand floor);
 - ``dmi``: the paper's DMI consistency with the source's cleaned field — off by default (weight 0):
   on a whole clip it costs more than all other terms together, and the explicit hand, contact and
   push-out terms carry what it did (issue 15).

@@ -44,7 +44,8 @@ class RefineOptions:
     smooth_init: bool = True  #: start the curve as a low-passed spline fit of the starting motion
     frame_stride: int = 5  #: each step sees every k-th frame, the offset rotating (knots are 5 frames apart)
     n_arm: int = 200  #: arm vertices sampled evenly for the push-out
-    n_focus: int = 100  #: and those the starting motion puts inside most often (:func:`~meshret.refine.terms.focus_sample`)
+    #: and the arm vertices the starting motion puts inside most often (:func:`~meshret.refine.terms.focus_sample`)
+    n_focus: int = 100
     margin: float = 0.5  #: cm beyond the surface the push-out aims at
     contact_slack: float = 0.1  #: arm radii a contact pair may drift for free
     contact_huber: float | None = 2.0  #: arm radii beyond which a contact pair's pull is constant (Huber)

@@ -146,6 +146,7 @@ class RefinePair:
             t["smooth"] = (acc ** 2).sum(-1).mean() / self.h ** 2 * 900.0 / gap ** 4  # per frame²
         cos = torch.nn.functional.cosine_similarity(hand_vectors(g_pos), self.hv_src[fr], dim=-1, eps=1e-6)
         t["hand_dir"] = (1.0 - cos).mean()
+        # × 1e4: a frame 0.01 below its floor costs 1 before the weight
         t["hand_keep"] = torch.relu(self.cos_copy[fr] - o.hand_keep_margin - cos.mean(-1)).pow(2).mean() * 1e4
         goal = g_pos[:, None, _CHEST] + torch.einsum("tab,thb->tha", g_rot[:, _CHEST], self.hand_local[fr])
         off = (g_pos[:, list(_HANDS)] - goal).norm(dim=-1) / self.h
