@@ -50,6 +50,9 @@ def main(argv=None) -> int:
     p.add_argument("--place-arms", action="store_true",
                    help="also the rows model+place and Copy+place: the network's output and Copy's through "
                         "meshret.nets.arm_placement")
+    p.add_argument("--refine", type=int, default=0,
+                   help="also the row Copy+refine: Copy refined by meshret.refine for at most N steps (the teacher)")
+    p.add_argument("--no-model", action="store_true", help="leave out the network's row (Copy+refine alone)")
     p.add_argument("--json", help="write the rows here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -90,16 +93,28 @@ def main(argv=None) -> int:
                 tgt = character(tname)
                 out = {}
                 out["Copy"] = copy.retarget(m, src, tgt)
-                t1 = time.perf_counter()
-                out["model"] = model.retarget(m, src, tgt)
+                seconds = {}
+                if not args.no_model:
+                    t1 = time.perf_counter()
+                    out["model"] = model.retarget(m, src, tgt)
+                    seconds["model"] = time.perf_counter() - t1
                 t2 = time.perf_counter()
-                seconds = {"model": t2 - t1}
-                if args.place_arms:
+                if args.place_arms and not args.no_model:
                     out["model+place"] = model.retarget(m, src, tgt, place_arms=True)
+                    seconds["model+place"] = time.perf_counter() - t2
+                if args.place_arms:
                     t3 = time.perf_counter()
-                    seconds["model+place"] = t3 - t2
                     out["Copy+place"] = copy.retarget(m, src, tgt, place_arms=True)
                     seconds["Copy+place"] = time.perf_counter() - t3
+                if args.refine:
+                    t4 = time.perf_counter()
+                    out["Copy+refine"] = copy.retarget(m, src, tgt, refine=args.refine, progress=False)
+                    seconds["Copy+refine"] = time.perf_counter() - t4
+                    if args.place_arms:
+                        t5 = time.perf_counter()
+                        out["Copy+place+refine"] = copy.retarget(m, src, tgt, refine=args.refine, progress=False,
+                                                                 place_arms=True)
+                        seconds["Copy+place+refine"] = time.perf_counter() - t5
                 row = {"performer": perf, "clip": clip, "target": tname, "frames": m.num_frames, "seconds": seconds}
                 for name, motion in out.items():
                     posed = _pose(tgt, motion, geometry, 2)
@@ -133,9 +148,7 @@ def main(argv=None) -> int:
                           f"{'PASS' if all(checks.values()) else 'fail: ' + ','.join(k for k, v in checks.items() if not v)}",
                           flush=True)
                 rows.append(row)
-    for name in (["model", "model+place", "Copy+place"] if args.place_arms else ["model"]):
-        if not rows:
-            break
+    for name in (rows[0]["pass"] if rows else []):
         med = lambda key: sorted(x[name][key] / max(x["Copy"][key], 1e-9) for x in rows)[len(rows) // 2]  # noqa: E731
         print(f"{name}: median ratios to Copy: penetration {med('penetration'):.2f}x, contact error "
               f"{med('contact_error'):.2f}x, jitter {med('jitter'):.2f}x; pairs passing all: "

@@ -40,7 +40,7 @@ DISABLE_ENV = "MESHRET_NO_PLUGINS"
 #: The modules whose import registers the built-in components, by the kind of registry they fill.
 BUILTIN_MODULES_BY_KIND = {"sensor layout": ("meshret.sensors",), "field": ("meshret.fields",),
                            "encoder": ("meshret.nets",), "discriminator": ("meshret.nets",),
-                           "loss": ("meshret.losses",), "dataset": ("meshret.data.library",),
+                           "loss": ("meshret.losses",), "dataset": ("meshret.data.library", "meshret.teacher"),
                            "metric": ("meshret.metrics.accumulators", "meshret.metrics.joints")}
 #: All of them, in load order.
 BUILTIN_MODULES = tuple(dict.fromkeys(m for ms in BUILTIN_MODULES_BY_KIND.values() for m in ms))

@@ -273,6 +273,23 @@ def _csv_rows_before(path: Path, step: int) -> list[dict]:
     return out
 
 
+def load_initial_weights(task, source) -> None:
+    """Start a new run from earlier weights: recipe key ``init_weights``, ``pretrained`` (the bundled
+    model) or a path to a ``meshret fit`` checkpoint or exported weights. They must fit the recipe's
+    network exactly (a :class:`~meshret.errors.ConfigError` naming the key otherwise)."""
+    from .retarget import PRETRAINED_WEIGHTS, load_checkpoint
+
+    path = PRETRAINED_WEIGHTS if str(source) == "pretrained" else Path(str(source))
+    if not path.is_file():
+        raise ConfigError(f"init_weights: no such file {path}")
+    try:
+        state = load_checkpoint(path)["state_dict"]
+        task.load_state_dict(state, strict=True)
+    except (RuntimeError, KeyError) as exc:
+        raise ConfigError(f"init_weights: {path} does not fit the recipe's network "
+                          f"({str(exc).splitlines()[0][:200]})") from None
+
+
 def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None) -> dict:
     """Train; returns ``{"run_dir", "checkpoint", "metrics"}`` (absolute paths).
 
@@ -300,6 +317,8 @@ def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None)
     dm.train_dataloader = lambda: ResumableLoader(_plain_train_loader())  # resumes mid-epoch in order
     task = MeshRetTask(recipe, bank=dm.bank)
     resumed = read_resume_checkpoint(ckpt, task) if ckpt is not None else None
+    if ckpt is None and recipe.get("init_weights"):
+        load_initial_weights(task, recipe["init_weights"])
     if ckpt is not None:  # nothing in the run folder changes before this point
         run_dir = ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
     else:

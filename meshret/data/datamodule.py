@@ -31,7 +31,7 @@ def _item(lib, names, clip, start: int, T: int, src: int, tgt: int) -> dict:
     """One item: the source window, and the same window of the motion on the target when it exists."""
     q, root = _window(clip, start, T)
     item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root}
-    gt = clip if tgt == src else lib.find(names[tgt], clip.motion)
+    gt = clip if tgt == src else lib.target_of(clip, names[tgt])
     if gt is not None and gt.num_frames == clip.num_frames:
         item["q_gt"], item["root_gt"] = _window(gt, start, T)
         item["has_gt"] = True
@@ -49,10 +49,13 @@ class TrainWindows(Dataset):
     """
 
     def __init__(self, library: MotionLibrary, clips: list[int], targets: list[str], names: list[str], window: int,
-                 p_same: float, length: int, seed: int):
+                 p_same: float, length: int, seed: int, p_teacher: float = 0.0):
         self.lib, self.clips, self.window, self.p_same, self.length, self.seed = library, clips, window, p_same, length, seed
-        self.names = names
+        self.names, self.p_teacher = names, float(p_teacher)
         self.targets = [names.index(t) for t in targets]
+        seen = set(targets)
+        self.teacher_targets = {ci: [names.index(t) for t in library.teacher_targets(library.clips[ci]) if t in seen]
+                                for ci in set(clips)} if library.teachers else {}
 
     def __len__(self):
         return self.length
@@ -60,11 +63,16 @@ class TrainWindows(Dataset):
     def __getitem__(self, k):
         epoch, i = divmod(int(k), self.length)
         rng = np.random.default_rng([self.seed, epoch, i])
-        clip = self.lib.clips[self.clips[rng.integers(len(self.clips))]]
+        ci = self.clips[rng.integers(len(self.clips))]
+        clip = self.lib.clips[ci]
         start = int(rng.integers(0, max(1, clip.num_frames - self.window + 1)))
         src = self.names.index(clip.character)
         others = [t for t in self.targets if t != src]
-        tgt = src if (rng.random() < self.p_same or not others) else int(others[rng.integers(len(others))])
+        taught = self.teacher_targets.get(ci)
+        if taught and rng.random() < self.p_teacher:  # a target whose refined motion is the item's truth
+            tgt = int(taught[rng.integers(len(taught))])
+        else:
+            tgt = src if (rng.random() < self.p_same or not others) else int(others[rng.integers(len(others))])
         return _item(self.lib, self.names, clip, start, self.window, src, tgt)
 
 
@@ -155,18 +163,22 @@ class RetargetDataModule(L.LightningDataModule):
         window: frames per item (30 at 30 fps in the paper).
         batch_size, num_workers: loader settings.
         p_same: probability that the target is the source character.
+        p_teacher: probability that a clip with teacher pairs (:mod:`meshret.teacher`) takes one of their
+            targets (the refined motion is then the item's ground truth).
         epoch_length: training items per epoch.
         val_per_split: evaluation items per split.
         layout: the sensor layout node the bank is built with.
     """
 
     def __init__(self, dataset, split=None, window: int = 30, batch_size: int = 32, num_workers: int = 0,
-                 p_same: float = 0.5, epoch_length: int = 2048, val_per_split: int = 16, layout="paper", seed: int = 0):
+                 p_same: float = 0.5, epoch_length: int = 2048, val_per_split: int = 16, layout="paper", seed: int = 0,
+                 p_teacher: float = 0.0):
         super().__init__()
         self.dataset_node = dataset
         self.split_spec = dict(split or {})
         self.window, self.batch_size, self.num_workers = window, batch_size, num_workers
         self.p_same, self.epoch_length, self.val_per_split, self.layout, self.seed = p_same, epoch_length, val_per_split, layout, seed
+        self.p_teacher = p_teacher
         self.library: MotionLibrary | None = None
         self.bank: CharacterBank | None = None
         self.split: Split | None = None
@@ -188,7 +200,7 @@ class RetargetDataModule(L.LightningDataModule):
 
             raise ConfigError("data.split: no training clips left (all characters or motions are unseen)")
         self.train_set = TrainWindows(self.library, train_clips, self.split.seen_characters, names, self.window,
-                                      self.p_same, self.epoch_length, self.seed)
+                                      self.p_same, self.epoch_length, self.seed, self.p_teacher)
         self.val_sets = {s: EvalWindows(self.library, eval_items(self.library, self.split, s, self.val_per_split,
                                                                  self.window, self.seed), names, self.window)
                          for s in SPLITS}

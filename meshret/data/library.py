@@ -43,6 +43,9 @@ class MotionLibrary:
     clips: list[ClipRecord]
     name: str = "library"
     paired: bool = False  # every character performs every motion (ground truth exists for every pair)
+    #: ``(source clip's source, target name) -> ClipRecord``: paired targets made by a teacher
+    #: (:mod:`meshret.teacher`), for clips that have no ground truth of their own on that target.
+    teachers: dict = field(default_factory=dict)
     _by_key: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
@@ -59,6 +62,15 @@ class MotionLibrary:
     def find(self, character: str, motion: str) -> ClipRecord | None:
         i = self._by_key.get((character, motion))
         return None if i is None else self.clips[i]
+
+    def target_of(self, clip: ClipRecord, character: str) -> ClipRecord | None:
+        """The motion of ``clip`` on ``character``: a teacher's pair first, else the ground truth (the same
+        motion performed by ``character``), else None."""
+        return self.teachers.get((clip.source, character)) or self.find(character, clip.motion)
+
+    def teacher_targets(self, clip: ClipRecord) -> list[str]:
+        """Names of the characters a teacher pair exists for with ``clip`` as the source."""
+        return [t for (s, t) in self.teachers if s == clip.source]
 
 
 @DATASETS.register("procedural")
@@ -178,22 +190,31 @@ def combined(parts: list) -> MotionLibrary:
     """Several datasets as one library: characters and clips of every part, in order.
 
     Names must be unique across parts. A ``bvh_clips`` part takes its performers from the characters of
-    the parts before it. Ground truth exists only within a paired part (procedural data); across parts
+    the parts before it; a ``refined_pairs`` part (:mod:`meshret.teacher`) the library of the parts before
+    it, whose clips it pairs with refined targets. Ground truth exists only within a paired part (procedural data); across parts
     there is none, so the library is unpaired unless every part is.
     """
     from ..errors import ConfigError
 
     characters: dict[str, Character] = {}
     clips: list[ClipRecord] = []
+    teachers: dict = {}
     paired = True
     for i, node in enumerate(parts):
         node = dict(node)
-        extra = {"characters": dict(characters)} if node.get("type") == "bvh_clips" else {}
+        extra = {}
+        if node.get("type") == "bvh_clips":
+            extra = {"characters": dict(characters)}
+        elif node.get("type") == "refined_pairs":
+            extra = {"library": MotionLibrary(dict(characters), list(clips))}
         lib = DATASETS.build(node, path=f"data.dataset.parts[{i}]", **extra)
+        teachers.update(lib.teachers)
+        if node.get("type") == "refined_pairs":
+            continue
         clash = sorted(set(lib.characters) & set(characters))
         if clash:
             raise ConfigError(f"data.dataset.parts[{i}]: characters {clash} already come from an earlier part")
         characters.update(lib.characters)
         clips.extend(lib.clips)
         paired = paired and lib.paired
-    return MotionLibrary(characters, clips, name="combined", paired=paired)
+    return MotionLibrary(characters, clips, name="combined", paired=paired, teachers=teachers)

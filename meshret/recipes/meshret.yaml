@@ -1,6 +1,7 @@
 description: "The paper's settings (MeshRet, NeurIPS 2024) on the embedded procedural dataset."
 seed: 0
 run_dir: runs
+init_weights: null      # start a new run from these weights: "pretrained" (the bundled model) or a checkpoint/weights file
 data:
   dataset: {type: procedural, n_characters: 24, variations: 3, seed: 0, workers: null}
   split: {unseen_characters: 0.25, unseen_motions: 0.2, seed: 0}
