@@ -8,7 +8,11 @@ hand-to-other-hand directions, source vs output) and the hips/spine deviation fr
 largest over frames). A pair passes when: penetration <= 0.75x Copy, contact error <= 0.7x Copy, kept
 contacts >= Copy, jitter <= 1.05x Copy, hand cosine >= Copy - 0.01, torso deviation <= 10 deg.
 
-    python benchmarks/bench_pretrained_quality.py [--ckpt CKPT] [--json out.json]
+Beside the network: ``--place-arms`` adds the rows model+place and Copy+place (the analytic arm
+placement), ``--refine N`` the row Copy+refine (and with ``--place-arms`` Copy+place+refine: the
+teacher the bundled network learns from, :mod:`meshret.teacher`), ``--no-model`` leaves the network out.
+
+    python benchmarks/bench_pretrained_quality.py [--ckpt CKPT] [--place-arms] [--refine 80] [--json out.json]
 """
 
 from __future__ import annotations

@@ -28,14 +28,14 @@ def run_cli(args, env_root, tmp_path, check=True, timeout=600):
 
 def tiny(recipe, run_dir, extra=()):
     data = list(TINY_DATA)
-    if recipe == "pretrained":  # its dataset combines real folders: the tiny procedural one replaces it
+    if recipe.startswith("pretrained"):  # its dataset combines real folders: the tiny procedural one replaces it
         data = ["data.dataset.type=procedural"] + [("+" + x) if x.startswith("data.dataset.") else x for x in data]
     if recipe == "mixamo":
         data = [f"data.dataset.root={SHARED_DATA / 'mixamo'}", "+data.dataset.max_frames=60",
                 "+data.dataset.characters=[Mousey,Sporty_Granny,Mutant,Goblin_D_Shareyko]",
                 "data.batch_size=2", "data.window=8", "data.epoch_length=4", "data.val_per_split=2"]
     model = list(TINY_MODEL)
-    if recipe == "pretrained":  # the light network has no PointNet stack
+    if recipe.startswith("pretrained"):  # the light network has no PointNet stack
         model = [m for m in model if not m.startswith("model.pointnet_layers=")]
     return ["fit", f"recipe={recipe}", *data, *model, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
 

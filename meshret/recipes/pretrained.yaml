@@ -3,12 +3,10 @@ description: >-
   The bundled CPU model (meshret_light). The paper's network trained on this CPU stays at Copy: its
   cosine DMI loss is already about -0.97 at Copy, and the zero-initialised head never leaves the
   reconstruction optimum. This recipe trains a light network that reads the Copy pose's own field
-  beside the source's and corrects the eight arm joints only. It learns what the optimiser does:
-  teacher pairs (refined_pairs) put seen real clips on seen characters through the arm placement and
-  80 refinement steps, and those motions are the items' ground truth, beside the terms that make
-  --refine work (push-out, kept contacts, hand placement, smooth corrections). Real characters and
-  clips from ../shared/data (Mixamo, Bandai as unpaired sources) with the procedural bodies; Mutant and
-  Goblin_D_Shareyko and three Mixamo clips held out (never a teacher's source or target).
+  beside the source's and corrects the eight arm joints only, on the terms that make --refine work
+  (push-out, kept contacts, hand placement, smooth corrections), so one pass does what the optimiser
+  does in minutes. Real characters and clips from ../shared/data (Mixamo, Bandai as unpaired sources)
+  with the procedural bodies; Mutant and Goblin_D_Shareyko and three Mixamo clips held out.
 seed: 0
 data:
   dataset:
@@ -20,26 +18,6 @@ data:
       - type: bvh_clips
         root: ${oc.env:MESHRET_SHARED_DATA,../shared/data}/bvh/bandai/dataset-1
         performers: [AJ, Big_Vegas, Castle_Guard, Man, Mousey, Peasant_Man, Sporty_Granny, Warrok_W_Kurniawan]
-      # teacher pairs (meshret.teacher): seen real clips on seen characters, placed and refined (the
-      # arm placement, then 80 refinement steps), the items' ground truth the network learns to match
-      - type: refined_pairs
-        sources: ["*mixamo*"]
-        performers: [Mousey, Sporty_Granny]
-        targets: [AJ, Big_Vegas, Castle_Guard, Man, Mousey, Peasant_Man, Sporty_Granny, Warrok_W_Kurniawan]
-        exclude_motions: ${data.split.unseen_motions}
-        per_clip: 3
-        steps: 80
-        place_arms: true
-      - type: refined_pairs
-        sources: ["*bandai*"]
-        performers: [AJ, Big_Vegas, Castle_Guard, Man, Mousey, Peasant_Man, Sporty_Granny, Warrok_W_Kurniawan]
-        targets: [AJ, Big_Vegas, Castle_Guard, Man, Mousey, Peasant_Man, Sporty_Granny, Warrok_W_Kurniawan,
-                  proc_002_obese, proc_003_child, proc_004_giant, proc_005_cartoon]
-        exclude_motions: ${data.split.unseen_motions}
-        max_clips: 60
-        per_clip: 2
-        steps: 80
-        place_arms: true
   split:
     unseen_characters: [Mutant, Goblin_D_Shareyko, proc_020_random, proc_021_random, proc_022_random, proc_023_random]
     unseen_motions: [Angry, Gangnam Style, Salsa Dancing, arms_crossed_01, hand_on_chest_01, clap_01, scratch_head_01]
@@ -47,7 +25,6 @@ data:
   window: 30
   batch_size: 32
   p_same: 0.2
-  p_teacher: 0.7   # a clip with teacher pairs takes one of their targets this often
   epoch_length: 3200
   val_per_split: 32
 layout: {type: paper}
