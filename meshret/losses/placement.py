@@ -37,13 +37,19 @@ class ContactKeepLoss(Loss):
     Args:
         reach: a pair is a contact when the source distance is below ``reach`` arm radii (2: the arm's
             diameter, as the metric).
+        skip_paired: leave out the items that have a target motion on another character (ctx ``batch``:
+            ``has_gt``, ``src``, ``tgt``): a procedural ground truth or a teacher's pair already says where
+            the hands go, while a noisy source's own contact distances would ask them to sink.
     """
 
     keys = ("posed_src", "posed_pred", "src", "tgt", "contact_groups")
 
-    def __init__(self, weight: float = 1.0, reach: float = 2.0):
+    def __init__(self, weight: float = 1.0, reach: float = 2.0, skip_paired: bool = False):
         super().__init__(weight)
         self.reach = float(reach)
+        self.skip_paired = bool(skip_paired)
+        if self.skip_paired:
+            self.keys = (*self.keys, "batch")
 
     def forward(self, ctx):
         hand, body = self.get(ctx, "contact_groups")
@@ -55,6 +61,10 @@ class ContactKeepLoss(Loss):
         ok = (src["sensor_valid"][:, hand, None] & src["sensor_valid"][:, None, body]
               & tgt["sensor_valid"][:, hand, None] & tgt["sensor_valid"][:, None, body])[:, None]
         contact = (d_src < self.reach) & ok
+        if self.skip_paired:
+            batch = self.get(ctx, "batch")
+            paired = batch["has_gt"].bool() & (batch["src"] != batch["tgt"])
+            contact = contact & ~paired.to(contact.device).reshape(-1, 1, 1, 1)
         gap = torch.relu(d_tgt - d_src.detach())
         # squared up to one arm radius, linear beyond (Huber): a pair Copy leaves metres away must not
         # outweigh the push-out and placement terms
