@@ -72,7 +72,8 @@ def main(argv=None) -> int:
     from meshret.metrics import kept_contact_share
     from meshret.retarget import Retargeter
 
-    model = Retargeter.pretrained() if args.ckpt == "pretrained" else Retargeter.from_checkpoint(args.ckpt)
+    model = None if args.no_model else (Retargeter.pretrained() if args.ckpt == "pretrained"
+                                         else Retargeter.from_checkpoint(args.ckpt))
     copy = Retargeter.copy()
     geometry = MetricGeometry("paper")
     chars = {}
