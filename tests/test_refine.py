@@ -102,6 +102,46 @@ def test_convergence_stops_on_a_plateau_not_before_min_steps():
     assert converged([1.0] * 100, o) and converged(falling + [0.0] * 70, o)  # max_steps
 
 
+def test_a_missed_goal_keeps_the_loop_going_until_max_steps():
+    """A flat loss is not convergence while an adaptive goal or guard is missed on the step."""
+    from meshret.refine import RefineOptions, converged
+
+    o = RefineOptions(max_steps=100, min_steps=10, patience=4, tol=0.01)
+    flat = [1.0] * 20
+    assert converged(flat, o) and not converged(flat, o, goals_missed=True)
+    assert converged([1.0] * 100, o, goals_missed=True)  # max_steps still ends it
+
+
+def test_adapt_gains_raise_missed_goals_and_guards_and_relax_met_ones():
+    """Goals (inside, contact) are missed above their factor times the start's figure, the smooth guard
+    above ``smooth_guard`` times the start's acceleration, the hand-keep guard while the mean cosine
+    is below Copy's less the margin; a miss multiplies the gain by ``adapt_rate``, a met goal divides it by
+    the rate's square root, within [1, ``adapt_max``]."""
+    from meshret.refine import RefineOptions
+    from meshret.refine.loop import ADAPTIVE, adapt_gains
+
+    o = RefineOptions(adapt_rate=2.0, adapt_max=4.0, inside_goal=0.2, contact_goal=0.8, smooth_guard=1.02)
+    ref = {"inside_share": torch.tensor(0.5), "contact": torch.tensor(10.0), "smooth": torch.tensor(1.0)}
+    gain = {k: 1.0 for k in ADAPTIVE}
+    step = {"inside_share": torch.tensor(0.11), "contact": torch.tensor(8.1), "smooth": torch.tensor(1.03),
+            "hand_cos_deficit": torch.tensor(0.002)}
+    missed = adapt_gains(gain, step, ref, o)
+    assert missed == {"inside": True, "contact": True, "smooth": True, "hand_keep": True}
+    assert gain == {k: 2.0 for k in ADAPTIVE}
+    adapt_gains(gain, step, ref, o)
+    adapt_gains(gain, step, ref, o)
+    assert gain == {k: 4.0 for k in ADAPTIVE}  # capped at adapt_max
+    met = {"inside_share": torch.tensor(0.09), "contact": torch.tensor(7.9), "smooth": torch.tensor(1.01),
+           "hand_cos_deficit": torch.tensor(-0.001)}
+    missed = adapt_gains(gain, met, ref, o)
+    assert not any(missed.values()) and gain == pytest.approx({k: 4.0 / 2 ** 0.5 for k in ADAPTIVE})
+    for _ in range(10):
+        adapt_gains(gain, met, ref, o)
+    assert gain == {k: 1.0 for k in ADAPTIVE}  # never below the base weight
+    gain = {k: 1.0 for k in ADAPTIVE}
+    assert set(adapt_gains(gain, {"contact": torch.tensor(9.0)}, ref, o)) == {"contact"}  # absent figures skipped
+
+
 def test_unknown_refine_option_is_refused():
     from meshret.refine import refine_motion
 
@@ -201,11 +241,16 @@ def test_focus_sample_picks_the_vertices_inside_most_often_and_weights_keep_the_
 
     pair = SimpleNamespace(target=ch, sdf=sdf, root=root, opts=RefineOptions(n_focus=40))
     pair.arm_index = arm_sample(ch, 200)  # RefinePair.focus on a bare record: only what it reads
+    pair.even_index = pair.arm_index
     pair.even = torch.ones(len(pair.arm_index), dtype=torch.bool)
     RefinePair.focus(pair, matrix_to_6d(R))
     assert pair.sample_weight.mean() == pytest.approx(1.0, abs=1e-5)
     assert len(pair.arm_index) > int(pair.even.sum())
     assert pair.sample_weight[pair.even].min() > pair.sample_weight[~pair.even].max()
+    n_even, n_all = int(pair.even.sum()), len(pair.arm_index)
+    RefinePair.focus(pair, matrix_to_6d(R.flip(0)))  # focused again: the even sample stays the first one
+    assert int(pair.even.sum()) == n_even and len(pair.arm_index) >= n_all
+    assert pair.sample_weight.mean() == pytest.approx(1.0, abs=1e-5)
 
 
 def test_the_refinements_adam_steps_as_torch_optim_adam():

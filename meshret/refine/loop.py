@@ -59,7 +59,8 @@ class RefineOptions:
     inside_goal: float = 0.2  #: adaptive: the share of the start's inside arm samples to aim below
     contact_goal: float = 0.8  #: adaptive: the share of the start's contact term to aim below
     adapt_rate: float = 1.15  #: adaptive: factor per step on a weight whose goal is missed (÷ its root when met)
-    adapt_max: float = 8.0  #: adaptive: the largest factor on a base weight
+    adapt_max: float = 64.0  #: adaptive: the largest factor on a base weight
+    smooth_guard: float = 1.02  #: adaptive: the positional acceleration's share of the start's that raises ``smooth``
     sdf_voxel: float = 1.0  #: cm, the body grid (:mod:`meshret.body_sdf`)
     seed: int = 0
 
@@ -124,13 +125,44 @@ def format_summary(before: dict, after: dict) -> str:
             f"{a['rot_jitter']:.2f} rad/s^2 | jitter {b['jitter']:.3f} -> {a['jitter']:.3f} 1/s^2")
 
 
-def converged(history: list[float], opts: RefineOptions) -> bool:
-    """True once ``min_steps`` are done and the mean loss of the last ``patience`` steps is less than ``tol``
-    (relative) below the mean of the ``patience`` before; or at ``max_steps``."""
+#: The adaptive gains: (weight, the step's figure, the start's figure it is compared with, and which
+#: option gives the goal as a factor on the start's). Goals (``inside``, ``contact``) are missed while the
+#: figure is above the factor times the start's; guards (``smooth``, ``hand_keep``) keep a goal's
+#: raised weight from buying it with jitter or the hands' directions: their weights rise while the
+#: step's positional acceleration is above ``smooth_guard`` × the start's, or its mean hand-direction
+#: cosine more than ``hand_keep_margin`` below Copy's.
+ADAPTIVE = {"inside": ("inside_share", "inside_goal"), "contact": ("contact", "contact_goal"),
+            "smooth": ("smooth", "smooth_guard"), "hand_keep": ("hand_cos_deficit", None)}
+
+
+def adapt_gains(gain: dict, terms: dict, ref: dict, opts) -> dict:
+    """Update ``gain`` in place from one step's ``terms`` against the start's ``ref`` (same frames); returns
+    {name: missed}. A missed goal multiplies its gain by ``adapt_rate``, a met one divides it by the
+    rate's square root; gains stay within [1, ``adapt_max``]."""
+    missed = {}
+    for k, (figure, goal) in ADAPTIVE.items():
+        if figure not in terms:
+            continue
+        value = float(terms[figure].detach())
+        missed[k] = value > (getattr(opts, goal) * float(ref.get(figure, 0.0)) if goal else 0.0)
+        g = gain[k] * opts.adapt_rate if missed[k] else gain[k] / opts.adapt_rate ** 0.5
+        gain[k] = min(max(g, 1.0), opts.adapt_max)
+    return missed
+
+
+def converged(history: list[float], opts: RefineOptions, goals_missed: bool = False) -> bool:
+    """True once ``min_steps`` are done, no adaptive goal is missed on this step (``goals_missed``) and the
+    mean loss of the last ``patience`` steps is less than ``tol`` (relative) below the mean of the
+    ``patience`` before; or at ``max_steps``.
+
+    A missed goal keeps the loop going: its gain is still rising, so the loss (measured with the base
+    weights) can look flat while the push-out is still winning ground (Hip Hop → AJ stopped at 42 steps
+    with 0.48× Copy's penetration).
+    """
     n, k = len(history), opts.patience
     if n >= opts.max_steps:
         return True
-    if n < max(opts.min_steps, 2 * k):
+    if n < max(opts.min_steps, 2 * k) or goals_missed:
         return False
     old, new = sum(history[-2 * k:-k]) / k, sum(history[-k:]) / k  # means: the frame subsets rotate
     return old - new < opts.tol * abs(old)
@@ -196,7 +228,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
     history: list[float] = []
     t_steps = time.perf_counter()
     stride = max(1, min(opts.frame_stride, T // 3))
-    gain = {"inside": 1.0, "contact": 1.0}
+    gain = {k: 1.0 for k in ADAPTIVE}
     if opts.adaptive:  # the start's figures on each frame subset: the goals are shares of them
         with torch.no_grad():
             ref = [pair.terms(q_start[fr], q_start, rec_weight, w, fr)
@@ -205,15 +237,10 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
         frames = torch.arange(len(history) % stride, T, stride)
         q = q_base[frames] + torch.einsum("tn,njc->tjc", basis[frames], delta)
         terms = pair.terms(q, q_start, rec_weight, w, frames)
+        missed = {}
         if opts.adaptive:
-            r = ref[len(history) % stride]
-            missed = {k: float(terms.get(f, torch.zeros(())).detach()) > goal * float(r.get(f, 0.0))
-                      for k, f, goal in (("inside", "inside_share", opts.inside_goal),
-                                         ("contact", "contact", opts.contact_goal))}
-            for k, miss in missed.items():
-                g = gain[k] * opts.adapt_rate if miss else gain[k] / opts.adapt_rate ** 0.5
-                gain[k] = min(max(g, 1.0), opts.adapt_max)
-            w = {**w, "inside": base_w["inside"] * gain["inside"], "contact": base_w["contact"] * gain["contact"]}
+            missed = adapt_gains(gain, terms, ref[len(history) % stride], opts)
+            w = {**w, **{k: base_w[k] * gain[k] for k in gain}}
         if dmi_terms is not None:
             terms["dmi"] = dmi_terms(q_base + torch.einsum("tn,njc->tjc", basis, delta), root)
         if w["curve"] > 0 and delta.shape[0] > 2:
@@ -226,7 +253,7 @@ def refine_motion(source_motion, q_init, root, source, target, bank=None, field_
         if trace is not None:
             trace.append({k: float(v.detach()) for k, v in terms.items()})
         bar.step({"loss": f"{history[-1]:.4f}"})
-        if converged(history, opts):
+        if converged(history, opts, any(missed.values())):
             break
     done = len(history) < opts.max_steps
     bar.stage("steps", f"{len(history)} ({'converged' if done else 'the maximum'})", n=0, next_name="summary")

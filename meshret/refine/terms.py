@@ -88,6 +88,7 @@ class RefinePair:
         self.arm_index = arm_sample(target, opts.n_arm)
         self.arm = expand_points(target.vertices[self.arm_index], target.weights[self.arm_index])
         self.arm_even = self.arm  #: the even sample: the summary's figure (the pushed sample may be focused)
+        self.even_index = self.arm_index  #: the even sample's vertex indices
         self.even = torch.ones(len(self.arm_index), dtype=torch.bool)  #: which pushed samples are the even ones
         self.sample_weight = torch.ones(len(self.arm_index))  #: each pushed sample's share of the arm (mean 1)
         self.offsets, self.rest = target.skeleton.offsets, target.rest_joints
@@ -112,11 +113,12 @@ class RefinePair:
 
     def focus(self, q: torch.Tensor) -> None:
         """Add to the pushed arm sample the ``n_focus`` vertices the (T, 22, 6) motion ``q`` puts inside the
-        body most often (:func:`focus_sample`)."""
+        body most often (:func:`focus_sample`); called again, it adds those of the new motion (the
+        sample only grows)."""
         extra = focus_sample(self.target, self.sdf, rotation_6d_to_matrix(q), self.root, self.opts.n_focus)
         index = torch.unique(torch.cat([self.arm_index, extra]))
         if len(index) > len(self.arm_index):
-            self.even = torch.isin(index, self.arm_index)
+            self.even = torch.isin(index, self.even_index)
             # stratified: an even sample stands for the arm vertices between it and the next, a focused
             # one for itself, so the push-out's mean estimates the whole arm's (the metric's) penetration
             per_even = int(_arm_candidates(self.target, 0.3).sum()) / max(int(self.even.sum()), 1)
@@ -148,6 +150,8 @@ class RefinePair:
         t["hand_dir"] = (1.0 - cos).mean()
         # × 1e4: a frame 0.01 below its floor costs 1 before the weight
         t["hand_keep"] = torch.relu(self.cos_copy[fr] - o.hand_keep_margin - cos.mean(-1)).pow(2).mean() * 1e4
+        # a figure (no weight): how far the frames' mean cosine is below Copy's, less the free margin
+        t["hand_cos_deficit"] = (self.cos_copy[fr].mean() - o.hand_keep_margin - cos.mean()).detach()
         goal = g_pos[:, None, _CHEST] + torch.einsum("tab,thb->tha", g_rot[:, _CHEST], self.hand_local[fr])
         off = (g_pos[:, list(_HANDS)] - goal).norm(dim=-1) / self.h
         t["hand_torso"] = torch.relu(off - o.hand_slack).pow(2).mean()
