@@ -38,7 +38,12 @@ a viewer sees of the source:
   the start's; each falls back by the rate's square root once met, between 1 and ``adapt_max`` × the
   base weight. One fixed balance of push-out against contacts cannot fit both a crossed-arms clip on
   a bulky body and a clean clip on a thin one (issue 15's benchmark: 10 of 15 pairs with the best
-  fixed weights, 13 with the gains, the focused sample and the hand floor);
+  fixed weights, 13 with the gains up to 8×, the focused sample and the hand floor, 15 with the gains
+  up to 64× and the guards). Two guards (:data:`~meshret.refine.loop.ADAPTIVE`) raise ``smooth``
+  while the joints' acceleration is above ``smooth_guard`` × the start's and ``hand_keep`` while the
+  frames' mean hand-direction cosine is more than ``hand_keep_margin`` below Copy's, so the goals are
+  not bought with jitter or the hands' directions; while any goal or guard is missed the loop does
+  not stop on a flat loss (:func:`~meshret.refine.loop.converged`);
 - ``dmi``: the paper's DMI consistency with the source's cleaned field — off by default (weight 0):
   on a whole clip it costs more than all other terms together, and the explicit hand, contact and
   push-out terms carry what it did (issue 15).
