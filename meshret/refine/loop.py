@@ -125,8 +125,8 @@ def format_summary(before: dict, after: dict) -> str:
             f"{a['rot_jitter']:.2f} rad/s^2 | jitter {b['jitter']:.3f} -> {a['jitter']:.3f} 1/s^2")
 
 
-#: The adaptive gains: (weight, the step's figure, the start's figure it is compared with, and which
-#: option gives the goal as a factor on the start's). Goals (``inside``, ``contact``) are missed while the
+#: The adaptive gains: {weight: (the step's figure, compared with the start's same figure; the option
+#: that gives the goal as a factor on the start's, or None for a goal of 0)}. Goals (``inside``, ``contact``) are missed while the
 #: figure is above the factor times the start's; guards (``smooth``, ``hand_keep``) keep a goal's
 #: raised weight from buying it with jitter or the hands' directions: their weights rise while the
 #: step's positional acceleration is above ``smooth_guard`` × the start's, or its mean hand-direction
