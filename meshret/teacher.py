@@ -13,12 +13,15 @@ sources. Held-out characters and motions must be left out of ``targets`` and ``p
 
 Each pair is cached on disk (``$MESHRET_CACHE/teacher`` or ``~/.cache/meshret/teacher``, one ``.pt``
 of ``rotations`` (T, 22, 6) and ``root`` (T, 3) cm), keyed by the clip's content, both characters'
-digests, the options and the package version, so a rerun (or a resumed ``meshret fit``) refines nothing
+digests, the options, the package version and a digest of the refinement's source files
+(:func:`refinement_code_digest`: changing :mod:`meshret.refine` without a version bump refines again
+instead of reusing stale pairs), so a rerun (or a resumed ``meshret fit``) refines nothing
 twice. The refinement costs about 0.7 s per second of motion on this project's 2-core CPU.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -38,14 +41,33 @@ def teacher_cache_dir() -> Path:
     return (Path(env) if env else Path.home() / ".cache" / "meshret") / "teacher"
 
 
+@functools.lru_cache(maxsize=1)
+def refinement_code_digest() -> str:
+    """SHA-1 of the source files whose code decides a teacher pair: ``meshret/refine/*.py``,
+    ``body_sdf.py``, ``nets/arm_placement.py``, ``retarget.py`` (Copy, the route through placement and
+    refinement), ``rotations.py`` and ``kinematics.py``. Any edit there refines the pairs again (about 16
+    minutes), which is cheaper than training on pairs the code no longer makes."""
+    here = Path(__file__).resolve().parent
+    files = sorted((here / "refine").glob("*.py")) + [here / n for n in
+                                                      ("body_sdf.py", "nets/arm_placement.py", "retarget.py",
+                                                       "rotations.py", "kinematics.py")]
+    h = hashlib.sha1()
+    for f in files:
+        if f.exists():
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def teacher_key(clip: ClipRecord, source, target, steps: int, options: dict, place_arms: bool) -> str:
-    """Content key of one teacher pair (clip motion, both characters, refinement settings, version)."""
+    """Content key of one teacher pair (clip motion, both characters, refinement settings, version and
+    the refinement's code digest)."""
     from .version import __version__
 
     h = hashlib.sha1()
     h.update(clip.rotations.detach().cpu().numpy().astype(np.float32).tobytes())
     h.update(clip.root.detach().cpu().numpy().astype(np.float32).tobytes())
-    h.update(f"{clip.fps}|{source.digest()}|{target.digest()}|{steps}|{place_arms}|{__version__}".encode())
+    h.update(f"{clip.fps}|{source.digest()}|{target.digest()}|{steps}|{place_arms}|{__version__}|{refinement_code_digest()}".encode())
     h.update(json.dumps(options, sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
 

@@ -75,3 +75,21 @@ def test_refined_pairs_match_the_refinement_and_come_from_the_cache(tiny_data_ro
     assert torch.equal(next(iter(again.teachers.values())).rotations, record.rotations)
     with pytest.raises(ConfigError, match="not in the parts before it"):
         combined(node + [{**teacher, "targets": ["Nobody"]}])
+
+
+def test_teacher_key_changes_with_the_refinement_code(monkeypatch):
+    import meshret.teacher as teacher
+
+    class Char:
+        def __init__(self, d):
+            self.d = d
+
+        def digest(self):
+            return self.d
+
+    clip = _clip("A", "m0", "real/a0.bvh")
+    key = teacher.teacher_key(clip, Char("a"), Char("b"), 80, {}, True)
+    assert key == teacher.teacher_key(clip, Char("a"), Char("b"), 80, {}, True)  # stable
+    assert len(teacher.refinement_code_digest()) == 16
+    monkeypatch.setattr(teacher, "refinement_code_digest", lambda: "edited-refine")
+    assert teacher.teacher_key(clip, Char("a"), Char("b"), 80, {}, True) != key  # edited code: refine again
