@@ -2,9 +2,7 @@
 builds and how long) into the working folder; progress off a terminal is a line, not silence."""
 
 import io
-import os
 
-import pytest
 import torch
 
 from meshret.cli.main import main

@@ -12,7 +12,6 @@ The default output folder is the checkpoint's run folder with one checkpoint, el
 
 from __future__ import annotations
 
-import sys
 import tempfile
 from pathlib import Path
 

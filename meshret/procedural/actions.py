@@ -331,13 +331,11 @@ def walk_in_place(rng, duration):
         pose = arms_down(50, 15)
         if phase in (1, 3):
             leg = "Left" if phase == 1 else "Right"
-            other = "Right" if phase == 1 else "Left"
             pose[f"{leg}UpLeg"] = (-lift, 0, 0)
             pose[f"{leg}Leg"] = (1.6 * lift, 0, 0)
             sgn = 1 if phase == 1 else -1
             pose["LeftArm"] = (sgn * swing, 0, -50)
             pose["RightArm"] = (-sgn * swing, 0, 50)
-            del other
         keys.append(Keyframe(float(t), pose))
     return keys, {"lift": lift, "steps": steps}
 
