@@ -45,8 +45,8 @@ def teacher_cache_dir() -> Path:
 def refinement_code_digest() -> str:
     """SHA-1 of the source files whose code decides a teacher pair: ``meshret/refine/*.py``,
     ``body_sdf.py``, ``nets/arm_placement.py``, ``retarget.py`` (Copy, the route through placement and
-    refinement), ``rotations.py`` and ``kinematics.py``. Any edit there refines the pairs again (about 16
-    minutes), which is cheaper than training on pairs the code no longer makes."""
+    refinement), ``rotations.py`` and ``kinematics.py``. Any edit there refines the pairs again (16–25
+    minutes for the recipe's 153), which is cheaper than training on pairs the code no longer makes."""
     here = Path(__file__).resolve().parent
     files = sorted((here / "refine").glob("*.py")) + [here / n for n in
                                                       ("body_sdf.py", "nets/arm_placement.py", "retarget.py",
@@ -67,7 +67,8 @@ def teacher_key(clip: ClipRecord, source, target, steps: int, options: dict, pla
     h = hashlib.sha1()
     h.update(clip.rotations.detach().cpu().numpy().astype(np.float32).tobytes())
     h.update(clip.root.detach().cpu().numpy().astype(np.float32).tobytes())
-    h.update(f"{clip.fps}|{source.digest()}|{target.digest()}|{steps}|{place_arms}|{__version__}|{refinement_code_digest()}".encode())
+    h.update(f"{clip.fps}|{source.digest()}|{target.digest()}|{steps}|{place_arms}|{__version__}|"
+             f"{refinement_code_digest()}".encode())
     h.update(json.dumps(options, sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
 

@@ -126,11 +126,11 @@ def format_summary(before: dict, after: dict) -> str:
 
 
 #: The adaptive gains: {weight: (the step's figure, compared with the start's same figure; the option
-#: that gives the goal as a factor on the start's, or None for a goal of 0)}. Goals (``inside``, ``contact``) are missed while the
-#: figure is above the factor times the start's; guards (``smooth``, ``hand_keep``) keep a goal's
-#: raised weight from buying it with jitter or the hands' directions: their weights rise while the
-#: step's positional acceleration is above ``smooth_guard`` × the start's, or its mean hand-direction
-#: cosine more than ``hand_keep_margin`` below Copy's.
+#: that gives the goal as a factor on the start's, or None for a goal of 0)}. Goals (``inside``,
+#: ``contact``) are missed while the figure is above the factor times the start's; guards (``smooth``,
+#: ``hand_keep``) keep a goal's raised weight from buying it with jitter or the hands' directions:
+#: their weights rise while the step's positional acceleration is above ``smooth_guard`` × the
+#: start's, or its mean hand-direction cosine more than ``hand_keep_margin`` below Copy's.
 ADAPTIVE = {"inside": ("inside_share", "inside_goal"), "contact": ("contact", "contact_goal"),
             "smooth": ("smooth", "smooth_guard"), "hand_keep": ("hand_cos_deficit", None)}
 
