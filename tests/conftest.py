@@ -65,3 +65,15 @@ def tiny_data_root(tmp_path_factory):
 
     build_procedural(ProceduralConfig(n_characters=4, variations=1), root, workers=1, progress=False)
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_library(tiny_data_root):
+    """The tiny procedural dataset's motion library (characters and clips), built once per session."""
+    from meshret.config import load_recipe, to_plain
+    from meshret.data.build import make_datamodule
+
+    overrides = [o if o.startswith("+") else "+" + o for o in TINY_DATA]
+    dm = make_datamodule(to_plain(load_recipe("meshret", overrides)))
+    dm.setup()
+    return dm.library

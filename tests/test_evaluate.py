@@ -116,16 +116,6 @@ def test_table_markdown_and_json_hold_the_same_numbers(tmp_path):
 
 
 # -- metrics of one pair ---------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def tiny_library(tiny_data_root):
-    from meshret.config import load_recipe, to_plain
-    from meshret.data.build import make_datamodule
-
-    dm = make_datamodule(to_plain(load_recipe("meshret", plus(TINY_DATA))))
-    dm.setup()
-    return dm.library
-
-
 def test_copy_on_the_same_body_is_exact_and_source_has_no_contact_error(tiny_library):
     import torch
 

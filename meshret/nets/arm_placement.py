@@ -169,7 +169,7 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
     Returns:
         ``(delta, alpha)``: (B, T, 3) the hand's displacement (cm) and (B, T) its contact strength in [0, 1].
     """
-    rs, rt = radius_src.reshape(-1, 1, 1, 1), radius_tgt.reshape(-1, 1, 1, 1)
+    rs = radius_src.reshape(-1, 1, 1, 1)
     pk, pl = posed_src[:, :, hands, 0], posed_src[:, :, body, 0]  # (B, T, K, 3), (B, T, L, 3)
     a = torch.cdist(pk, pl) / rs  # (B, T, K, L)
     w = (reach - a).clamp(0.0, 1.0)
@@ -180,16 +180,24 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
         ok = (valid_tgt[:, hands, None] & valid_tgt[:, None, body]).to(w.dtype)
         w = w * ok[:, None]
     w = w * (hands[:, None] != body[None, :]).to(w.dtype)
-    Fa = posed_src[:, :, body, 1:]  # (B, T, L, 3, 3) rows [n; t; b]
-    Fb = posed_tgt[:, :, body, 1:]
-    o = torch.einsum("btlij,btklj->btkli", Fa, pk[:, :, :, None] - pl[:, :, None])  # (B, T, K, L, 3)
-    o = torch.cat([o[..., :1].clamp(min=0.0), o[..., 1:]], -1) * (rt / rs)[..., None]
+    # only pairs within reach carry weight (a few per frame of K × L): the offsets, goals and their mean
+    # are computed on those alone, then summed back per frame (the dense (B, T, K, L, 3, 3) product was
+    # most of the stage's time)
+    b, t, k, l = (w > 0).nonzero(as_tuple=True)
+    wn = w[b, t, k, l]  # (N,)
+    bl = body[l]
+    Fa, Fb = posed_src[b, t, bl, 1:], posed_tgt[b, t, bl, 1:]  # (N, 3, 3) rows [n; t; b]
+    o = torch.einsum("nij,nj->ni", Fa, pk[b, t, k] - pl[b, t, l])  # (N, 3) in the source sensor's frame
+    scale = (radius_tgt / radius_src)[b][:, None]
+    o = torch.cat([o[:, :1].clamp(min=0.0), o[:, 1:]], -1) * scale
     if normal_margin:
-        o = torch.cat([o[..., :1].clamp(min=normal_margin * rt[..., None]), o[..., 1:]], -1)
-    goal = posed_tgt[:, :, None, body, 0] + torch.einsum("btlij,btkli->btklj", Fb, o)
-    disp = goal - posed_tgt[:, :, hands, None, 0]  # (B, T, K, L, 3)
+        o = torch.cat([o[:, :1].clamp(min=normal_margin * radius_tgt[b][:, None]), o[:, 1:]], -1)
+    disp = posed_tgt[b, t, bl, 0] + torch.einsum("nij,ni->nj", Fb, o) - posed_tgt[b, t, hands[k], 0]
+    B, T = w.shape[:2]
+    frame = b * T + t
+    num = torch.zeros(B * T, 3, dtype=w.dtype, device=w.device).index_add(0, frame, wn[:, None] * disp)
     wsum = w.sum((-1, -2))
-    delta = (w[..., None] * disp).sum((2, 3)) / wsum.clamp(min=1e-6)[..., None]
+    delta = num.reshape(B, T, 3) / wsum.clamp(min=1e-6)[..., None]
     alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
     return delta, alpha
 
@@ -224,12 +232,19 @@ def sdf_pushes(arm_pts, sdf, A_R, A_t, margin: float):
         ``(depth, direction)``: (B, T, P) how far inside ``margin`` each sample is (cm, 0 outside) and
         (B, T, P, 3) the outward direction (the distance field's normalised gradient).
     """
-    with torch.enable_grad():
-        x = arm_pts.detach()[0].requires_grad_(True)
-        s = sdf.query(x, A_R[0].detach(), A_t[0].detach())
-        (g,) = torch.autograd.grad(s.sum(), x)
-    depth = (margin - s.detach()).clamp(min=0.0)[None]
-    return depth, F.normalize(g, dim=-1)[None]
+    x = arm_pts.detach()[0]
+    R, t = A_R[0].detach(), A_t[0].detach()
+    with torch.no_grad():
+        depth = (margin - sdf.query(x, R, t)).clamp(min=0.0)  # (T, P)
+    direction = torch.zeros_like(x)
+    fi, pi = (depth > 0).nonzero(as_tuple=True)  # the field's gradient is needed where a sample pushes only
+    if len(fi):
+        with torch.enable_grad():
+            xi = x[fi, pi][:, None].requires_grad_(True)  # (N, 1, 3): one point per "frame"
+            s = sdf.query(xi, R[fi], t[fi])
+            (g,) = torch.autograd.grad(s.sum(), xi)
+        direction[fi, pi] = F.normalize(g[:, 0], dim=-1)
+    return depth[None], direction[None]
 
 
 def segment_displacements(depth, direction, arm_seg, arm_frac):
@@ -321,15 +336,19 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         contact = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         if opts.contact and n_pass < opts.contact_passes:
             posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root, tgt["offsets"], CANONICAL_PARENTS)
-            for i, k in enumerate(sides):
-                d, al = contact_displacement(posed_src, posed_tgt, k.to(q.device), body.to(q.device),
+            per_side = [contact_displacement(posed_src, posed_tgt, k.to(q.device), body.to(q.device),
                                              src["arm_radius"], tgt["arm_radius"], opts.reach,
                                              src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin)
-                contact[:, :, i] = d * al[..., None]
-                alpha[:, :, i] = al
+                        for k in sides]
+            # stacked, not written into slices: the stage is differentiable (meshret.nets.placed trains
+            # through it) and autograd refuses tensors changed in place after use
+            contact = torch.stack([d * al[..., None] for d, al in per_side], 2)
+            alpha = torch.stack([al for _, al in per_side], 2)
             wrist = wrist + contact
         if seg is not None:
-            posed = pose_sensors(rows, weights, R, root, tgt["offsets"], CANONICAL_PARENTS)
+            # with a distance grid only the arm samples are read (the body samples are its stand-in)
+            n_posed = n_arm if sdf is not None else rows.shape[1]
+            posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R, root, tgt["offsets"], CANONICAL_PARENTS)
             if sdf is not None:
                 from ..kinematics import skinning_transforms
                 from ..sensors.fk import rest_positions_from_offsets

@@ -137,18 +137,6 @@ def test_place_arms_leaves_a_pose_without_contacts_or_penetration_unchanged():
     assert torch.allclose(rotation_6d_to_matrix(out), R, atol=1e-4)
 
 
-@pytest.fixture(scope="module")
-def tiny_library(tiny_data_root):
-    from meshret.config import load_recipe, to_plain
-    from meshret.data.build import make_datamodule
-    from tests.conftest import TINY_DATA
-
-    overrides = [o if o.startswith("+") else "+" + o for o in TINY_DATA]
-    dm = make_datamodule(to_plain(load_recipe("meshret", overrides)))
-    dm.setup()
-    return dm.library
-
-
 def test_place_arms_holds_a_generated_hand_contact_on_another_body(tiny_library):
     """A generated hand-on-chest clip (a hand-body contact, solved on the performer's own mesh) put on
     another generated body: Copy loosens the contact; placement brings the contact error down, keeps the
@@ -219,3 +207,98 @@ def test_cli_place_arms_writes_what_the_python_call_gives(tmp_path, tiny_library
     R_out, R_api = rotation_6d_to_matrix(out.rotations), rotation_6d_to_matrix(placed.rotations)
     assert (R_out - R_api).abs().max() < 1e-3
     assert (rotation_6d_to_matrix(copy.rotations) - R_api).abs().max() > 1e-2
+
+
+def _dense_contact_displacement(ps, pt, hands, body, rs, rt, reach, vs, vt, margin):
+    """The stage's step 1 written out densely over every (hand, body) pair: the reference the pair-sparse
+    implementation must reproduce."""
+    B, T = ps.shape[:2]
+    out = torch.zeros(B, T, 3)
+    alpha = torch.zeros(B, T)
+    for b in range(B):
+        for t in range(T):
+            num, den, top = torch.zeros(3), 0.0, 0.0
+            for k in hands.tolist():
+                for l in body.tolist():
+                    if k == l or not (vs[b, k] and vs[b, l] and vt[b, k] and vt[b, l]):
+                        continue
+                    w = min(max(reach - float((ps[b, t, k, 0] - ps[b, t, l, 0]).norm()) / float(rs[b]), 0.0), 1.0)
+                    if w == 0.0:
+                        continue
+                    o = ps[b, t, l, 1:] @ (ps[b, t, k, 0] - ps[b, t, l, 0])  # in l's frame [n; t; b]
+                    o[0] = max(float(o[0]), 0.0)
+                    o = o * float(rt[b] / rs[b])
+                    o[0] = max(float(o[0]), margin * float(rt[b]))
+                    goal = pt[b, t, l, 0] + pt[b, t, l, 1:].T @ o
+                    num += w * (goal - pt[b, t, k, 0])
+                    den += w
+                    top = max(top, w)
+            out[b, t] = num / max(den, 1e-6)
+            alpha[b, t] = top
+    return out, alpha
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.4])
+def test_contact_displacement_equals_the_dense_sum_over_every_pair(margin):
+    g = torch.Generator().manual_seed(3)
+    B, T, S = 2, 3, 14
+
+    def posed():
+        p = torch.randn(B, T, S, 4, 3, generator=g) * 4.0
+        p[..., 1:, :] = torch.linalg.qr(torch.randn(B, T, S, 3, 3, generator=g))[0]
+        return p
+
+    ps, pt = posed(), posed()
+    hands, body = torch.arange(0, 5), torch.arange(3, 14)  # overlapping on purpose: a sensor is not its own pair
+    rs, rt = torch.tensor([2.0, 2.6]), torch.tensor([2.4, 1.8])
+    vs, vt = torch.rand(B, S, generator=g) > 0.15, torch.rand(B, S, generator=g) > 0.15
+    delta, alpha = contact_displacement(ps, pt, hands, body, rs, rt, 3.0, vs, vt, margin)
+    ref, ref_alpha = _dense_contact_displacement(ps, pt, hands, body, rs, rt, 3.0, vs, vt, margin)
+    assert (ref_alpha > 0).sum() >= 3  # the scene has contacts to transfer
+    torch.testing.assert_close(alpha, ref_alpha, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(delta, ref, atol=1e-4, rtol=1e-4)
+
+
+def test_place_arms_gradient_matches_finite_differences_on_a_held_contact(tiny_library):
+    """The stage is a layer of meshret_light_placed: the gradient of the placed hands' positions with
+    respect to the incoming rotations is the finite-difference one, on frames where a contact is held."""
+    from meshret.motion import Motion
+    from meshret.sensors import as_layout, pose_sensors
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    m = Motion(clip.root, clip.rotations, clip.fps).resample(30.0)
+    mid = m.num_frames // 2
+    q0, root = m.rotations[None, mid - 4:mid + 4].clone(), m.root[None, mid - 4:mid + 4].clone()
+    src, tgt = _bank_pair(source, target)
+    posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q0), root,
+                             src["offsets"], CANONICAL_PARENTS)
+    opts = PlacementOptions(push=False, sigma=1.0)
+    layout = as_layout("paper")
+    hands = [JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"]]
+
+    def hand_positions(q):
+        out = place_arms(q, root, src, tgt, posed_src, layout, None, opts)
+        _, pos = forward_kinematics(rotation_6d_to_matrix(out), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+        return pos[:, :, hands]
+
+    placed = hand_positions(q0)
+    assert (placed - hand_positions_copy(q0, root, tgt, hands)).norm(dim=-1).max() > 0.5  # a contact moved a hand
+    direction = torch.randn(placed.shape, generator=torch.Generator().manual_seed(0))
+    q = q0.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad((hand_positions(q) * direction).sum(), q)
+    arm = JOINT_INDEX["RightArm"], JOINT_INDEX["LeftArm"], JOINT_INDEX["RightForeArm"]
+    for j in arm:
+        for c in (0, 4):
+            e = torch.zeros_like(q0)
+            e[:, :, j, c] = 1e-2
+            fd = ((hand_positions(q0 + e) - hand_positions(q0 - e)) * direction).sum() / 2e-2
+            an = (g * e).sum() / 1e-2
+            assert abs(float(fd) - float(an)) <= 0.05 * abs(float(fd)) + 0.05, (j, c, float(fd), float(an))
+
+
+def hand_positions_copy(q, root, tgt, hands):
+    _, pos = forward_kinematics(rotation_6d_to_matrix(q), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    return pos[:, :, hands]
