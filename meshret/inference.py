@@ -83,10 +83,16 @@ def source_inputs(field, net, coords, parts, q_src, root_src, src: dict, tgt: di
     return {"R_src": R_src, "posed_src": posed_src, "selection": selection, "field_src": field_src}, extra
 
 
-def forward_pass(field, net, coords, parts, q_src, root_src, src: dict, tgt: dict):
+def forward_pass(field, net, coords, parts, q_src, root_src, src: dict, tgt: dict, place: bool = True):
     """Q̂_B for a batch: ``(out, posed_src, selection, field_src)`` with ``out = {"q": (B, T, 22, 6),
-    "root": (B, T, 3)}`` (see :meth:`meshret.task.MeshRetTask.retarget`)."""
+    "root": (B, T, 3)}`` (see :meth:`meshret.task.MeshRetTask.retarget`).
+
+    ``place``: a network with an output placement stage (``reads_geometry``,
+    :mod:`meshret.nets.placed`) is given the characters' geometry and runs it; False leaves it out
+    (:class:`~meshret.retarget.Retargeter` runs the stage once over the whole clip instead)."""
     p, extra = source_inputs(field, net, coords, parts, q_src, root_src, src, tgt)
+    if place and getattr(net, "reads_geometry", False):
+        extra = {**extra, "src_geometry": src, "tgt_geometry": tgt}
     out = net(q_src, root_src, p["field_src"], src["sensors"], src["sensor_valid"], tgt["sensors"],
               tgt["sensor_valid"], coords, parts, src["height"], tgt["height"], src["hip_height"],
               tgt["hip_height"], **extra)
@@ -120,6 +126,6 @@ class RetargetNetwork(nn.Module):
             raise RuntimeError(f"unexpected entries {other} beside net.* and disc.*")
         self.net.load_state_dict({k[4:]: v for k, v in state_dict.items() if k.startswith("net.")})
 
-    def retarget(self, q_src, root_src, src: dict, tgt: dict):
+    def retarget(self, q_src, root_src, src: dict, tgt: dict, place: bool = True):
         """As :meth:`meshret.task.MeshRetTask.retarget`."""
-        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt)
+        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt, place)

@@ -169,7 +169,9 @@ class Retargeter:
         if self.batched if batched is None else batched:
             outs = self._window_outputs(q, root, src, tgt, starts, W)
         else:
-            outs = [self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt)[0]["q"][0] for s in starts]
+            # an output placement stage (meshret.nets.placed) runs once over the clip, in retarget()
+            outs = [self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt, place=False)[0]["q"][0]
+                    for s in starts]
         for i, s in enumerate(starts):
             w = ramp.clone()
             if i == 0:
@@ -210,7 +212,8 @@ class Retargeter:
                               for i in range(0, n, step)])
         if type(net).forward is not MeshRetNet.forward or not getattr(getattr(net, "dmi", None), "frame_local", False):
             return torch.cat([task.retarget(qw[i:i + step], rw[i:i + step], one(src, len(qw[i:i + step])),
-                                            one(tgt, len(qw[i:i + step])))[0]["q"] for i in range(0, n, step)])
+                                            one(tgt, len(qw[i:i + step])), place=False)[0]["q"]
+                              for i in range(0, n, step)])
         h_field = self._clip_field_features(q, root, src, tgt)  # (T, d)
         h_geo_src = net.geometry(src["sensors"], src["sensor_valid"], task.coords, task.parts, src["height"])
         h_geo_tgt = net.geometry(tgt["sensors"], tgt["sensor_valid"], task.coords, task.parts, tgt["height"])
@@ -283,6 +286,8 @@ class Retargeter:
             q = self._network(m30.rotations, m30.root, bank)
         else:
             q = m30.rotations.clone()
+        if not place_arms and self.task is not None and callable(getattr(self.task.net, "placement_options", None)):
+            place_arms = self.task.net.placement_options()  # the network's own output stage, over the clip
         if place_arms:
             q = self._place_arms(m30, q, root, bank, source, target, {} if place_arms is True else dict(place_arms))
         if refine:
@@ -313,6 +318,8 @@ class Retargeter:
         src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
         posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(m30.rotations[None]),
                                  m30.root[None], src["offsets"], CANONICAL_PARENTS)
+        if not opts.push:  # the contact transfer alone reads the sensors only (no samples, no distance grid)
+            return place_arms(q[None], root[None], src, tgt, posed_src, layout, None, opts)[0]
         smp = stack_samples([target], n_arm=256, n_body=896, seed=0)
         return place_arms(q[None], root[None], src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm),
                           opts, sdf=body_sdf(target))[0]

@@ -105,10 +105,10 @@ class MeshRetTask(L.LightningModule):
         return dm.val_split_names() if dm is not None and hasattr(dm, "val_split_names") else list(SPLITS)
 
     # -- the forward pass -----------------------------------------------------------------------------
-    def retarget(self, q_src, root_src, src: dict, tgt: dict):
+    def retarget(self, q_src, root_src, src: dict, tgt: dict, place: bool = True):
         """Q̂_B for a batch. Returns the network output and the source field pieces
-        (:func:`meshret.inference.forward_pass`)."""
-        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt)
+        (:func:`meshret.inference.forward_pass`; ``place`` as there)."""
+        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt, place)
 
     def copy_pose_inputs(self, q_src, R_src, root_src, src: dict, tgt: dict, posed_src, selection) -> dict:
         """What a network that corrects Copy reads (:func:`meshret.inference.copy_pose_inputs`)."""

@@ -2,7 +2,8 @@
 
 Registered names: ENCODERS ``geometry_pointnet``, ``dmi_pointnet``, ``motion_mlp``,
 ``meshret_transformer``, ``meshret`` (the whole :class:`MeshRetNet`), ``dmi_light`` and ``meshret_light`` (the CPU network of
-:mod:`meshret.nets.light`); DISCRIMINATORS
+:mod:`meshret.nets.light`), ``meshret_light_placed`` (it with the arm placement as its output stage,
+:mod:`meshret.nets.placed`); DISCRIMINATORS
 ``temporal_conv``.
 """
 
@@ -14,7 +15,9 @@ from .transformer import RetargetTransformer, alignment_mask  # noqa: F401
 from .discriminator import TemporalConvDiscriminator  # noqa: F401
 from .retargeter import MeshRetNet, retarget_root  # noqa: F401
 from .light import LightPairEncoder, LightRetargeterNet  # noqa: F401
+from .placed import PlacedLightRetargeterNet  # noqa: F401
 
 __all__ = ["PointNet", "SemanticEmbedding", "masked_max", "sinusoidal_encoding", "GeometryEncoder", "DMIEncoder",
            "DMI_GROUPS", "MotionEncoder", "RetargetTransformer", "alignment_mask", "TemporalConvDiscriminator",
-           "MeshRetNet", "retarget_root", "LightPairEncoder", "LightRetargeterNet"]
+           "MeshRetNet", "retarget_root", "LightPairEncoder", "LightRetargeterNet",
+           "PlacedLightRetargeterNet"]
