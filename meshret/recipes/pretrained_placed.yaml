@@ -8,7 +8,10 @@ description: >-
   residual learns where the placement should start from (elbows and shoulders out of the body). Only
   the contact transfer runs inside (push false): it reads the posed sensors alone, so 30-frame
   training windows and a whole clip at inference compute the same function. Start from the bundled
-  weights (init_weights=pretrained): the untrained residual is then the bundled network's.
+  weights (init_weights=pretrained): the untrained residual is then the bundled network's. Measured
+  (README, "The placement as the network's output stage"; 1,019 batches, 50 min from the bundled
+  weights): on the held-out real pairs contact error 0.35x Copy (median) but penetration 0.99x and
+  jitter 1.06x, 0 of 12 pairs meeting the bar; about 600 frames/s on 2 threads. Not the bundled model.
 model:   # the bundled network's sizes (a new type replaces the node, it does not merge into it)
   type: meshret_light_placed
   d_model: 64
