@@ -21,3 +21,4 @@ model:   # the bundled network's sizes (a new type replaces the node, it does no
   widths: [16, 32, 64]
   dropout: 0.0
   placement: {push: false}
+  layout: ${layout}   # the stage reads the recipe's own sensor layout's contact groups

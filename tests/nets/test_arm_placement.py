@@ -285,7 +285,7 @@ def test_place_arms_gradient_matches_finite_differences_on_a_held_contact(tiny_l
         return pos[:, :, hands]
 
     placed = hand_positions(q0)
-    assert (placed - hand_positions_copy(q0, root, tgt, hands)).norm(dim=-1).max() > 0.5  # a contact moved a hand
+    assert (placed - _hand_positions_copy(q0, root, tgt, hands)).norm(dim=-1).max() > 0.5  # a contact moved a hand
     direction = torch.randn(placed.shape, generator=torch.Generator().manual_seed(0))
     q = q0.clone().requires_grad_(True)
     (g,) = torch.autograd.grad((hand_positions(q) * direction).sum(), q)
@@ -299,6 +299,6 @@ def test_place_arms_gradient_matches_finite_differences_on_a_held_contact(tiny_l
             assert abs(float(fd) - float(an)) <= 0.05 * abs(float(fd)) + 0.05, (j, c, float(fd), float(an))
 
 
-def hand_positions_copy(q, root, tgt, hands):
+def _hand_positions_copy(q, root, tgt, hands):
     _, pos = forward_kinematics(rotation_6d_to_matrix(q), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
     return pos[:, :, hands]
