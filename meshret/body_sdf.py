@@ -87,13 +87,19 @@ class BodySDF:
         g = self._normalised(points).reshape(1, 1, 1, -1, 3)
         return torch.nn.functional.grid_sample(self.sdf, g, align_corners=True, padding_mode="border").reshape(-1)
 
-    def query(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor) -> torch.Tensor:
+    def query(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, skip_far: bool = False) -> torch.Tensor:
         """Signed distance of posed points to the posed body (cm, negative inside).
 
         Args:
             points: (T, P, 3) posed points (cm).
             A_R, A_t: (T, 22, 3, 3), (T, 22, 3) the pose's skinning transforms
                 (:func:`~meshret.kinematics.skinning_transforms`).
+            skip_far: sample the distance grid only where a piece owns some of the rest surface
+                (``m_j > 0``; the coarse region grids are read first). Elsewhere the piece's distance
+                counts as 0, so its value is :data:`PENALTY` instead of ``sdf + PENALTY``: a point
+                whose every piece is such reads about :data:`PENALTY` cm (far outside) instead of at
+                least ``PENALTY`` minus the body's depth; the answer is unchanged wherever any piece
+                owns the surface near the point. About 3× faster for arm samples (most are near one or two pieces).
 
         Returns:
             (T, P) signed distances, differentiable in ``points`` and the transforms.
@@ -105,10 +111,16 @@ class BodySDF:
             # x_j = R_jᵀ (x − t_j), for every piece j: (J, T, P, 3)
             local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
             g = self._normalised(local)
-            s = torch.nn.functional.grid_sample(self.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
-                                                padding_mode="border").reshape(J, T, P)
             m = torch.nn.functional.grid_sample(self.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
                                                 padding_mode="border").reshape(J, T, P)
+            if skip_far:
+                near = m > 0
+                s = torch.zeros(J, T, P, dtype=points.dtype, device=points.device)
+                s[near] = torch.nn.functional.grid_sample(self.sdf, g[near].reshape(1, 1, 1, -1, 3), align_corners=True,
+                                                          padding_mode="border").reshape(-1)
+            else:
+                s = torch.nn.functional.grid_sample(self.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
+                                                    padding_mode="border").reshape(J, T, P)
             # a piece outside its own region is pushed far out (PENALTY cm at m = 0), without gradient:
             # the push-out follows the surface's distance field, not the region boundaries
             penalty = PENALTY * torch.relu(self.threshold - m) / self.threshold

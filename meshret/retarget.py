@@ -261,13 +261,14 @@ class Retargeter:
         return torch.cat(parts)
 
     def retarget(self, motion: Motion, source, target, refine: int = 0, refine_options: dict | None = None,
-                 progress: bool = True, place_arms: bool | dict = False) -> Motion:
+                 progress: bool = True, place_arms: bool | dict | None = None) -> Motion:
         """The motion of ``source`` (a Character) retargeted onto ``target``, at the clip's own fps.
 
         ``progress``: refinement reports its steps (a bar on a terminal, a line every few seconds off one).
         ``place_arms``: True (or a dict of :class:`~meshret.nets.arm_placement.PlacementOptions`) puts the
         network's (or Copy's) arms on the source's hand contacts and out of the body
-        (:mod:`meshret.nets.arm_placement`) before any refinement.
+        (:mod:`meshret.nets.arm_placement`) before any refinement; None (default) runs the network's own
+        output stage where it has one (its ``placement_options()``, e.g. the bundled network's), False none.
         """
         if refine < 0:
             from .errors import InvalidValueError
@@ -286,8 +287,9 @@ class Retargeter:
             q = self._network(m30.rotations, m30.root, bank)
         else:
             q = m30.rotations.clone()
-        if not place_arms and self.task is not None and callable(getattr(self.task.net, "placement_options", None)):
-            place_arms = self.task.net.placement_options()  # the network's own output stage, over the clip
+        if place_arms is None:
+            own = getattr(self.task.net, "placement_options", None) if self.task is not None else None
+            place_arms = (own() if callable(own) else None) or False  # the network's own output stage, over the clip
         if place_arms:
             q = self._place_arms(m30, q, root, bank, source, target, {} if place_arms is True else dict(place_arms))
         if refine:
@@ -320,7 +322,7 @@ class Retargeter:
                                  m30.root[None], src["offsets"], CANONICAL_PARENTS)
         if not opts.push:  # the contact transfer alone reads the sensors only (no samples, no distance grid)
             return place_arms(q[None], root[None], src, tgt, posed_src, layout, None, opts)[0]
-        smp = stack_samples([target], n_arm=256, n_body=896, seed=0)
+        smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0)
         return place_arms(q[None], root[None], src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm),
                           opts, sdf=body_sdf(target))[0]
 

@@ -149,3 +149,28 @@ def test_query_gradient_through_the_winning_piece_equals_the_min_over_all_pieces
     assert torch.allclose(fast, ref, atol=1e-5)
     assert torch.allclose(g_fast, g_ref, atol=1e-5)
     assert (fast < 0).any() and (fast > 0).any()
+
+
+def test_skipping_far_pieces_changes_nothing_near_the_body():
+    """``skip_far`` samples the distance grid only where a piece owns surface: wherever the full query
+    reads less than half the penalty (every point the push-out could move), the values and gradients are
+    the same; elsewhere both read far outside."""
+    from meshret.body_sdf import PENALTY
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("obese", seed=2)
+    sdf = body_sdf(ch)
+    R, root = _arms_into_the_belly(5)
+    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
+    g = torch.Generator().manual_seed(1)
+    pts = ch.vertices[::5][None] + 8.0 * torch.randn(5, ch.vertices[::5].shape[0], 3, generator=g)
+    pts.requires_grad_(True)
+    full, skip = sdf.query(pts, A_R, A_t), sdf.query(pts, A_R, A_t, skip_far=True)
+    near = full < PENALTY / 2
+    assert near.float().mean() > 0.5 and (full < 0).any()
+    torch.testing.assert_close(skip[near], full[near])
+    assert (skip[~near] > PENALTY / 2).all()
+    (g_full,) = torch.autograd.grad(full[near].sum(), pts)
+    (g_skip,) = torch.autograd.grad(sdf.query(pts, A_R, A_t, skip_far=True)[near].sum(), pts)
+    torch.testing.assert_close(g_skip, g_full)

@@ -26,7 +26,8 @@ def add_arguments(p) -> None:
     g.add_argument("--retargeted",
                    help="the retargeted clip on the target (.bvh or .glb), instead of retargeting here")
     g.add_argument("--ckpt", default="none",
-                   help="checkpoint to retarget with, or 'none' for Copy (default: none)")
+                   help="checkpoint to retarget with, 'pretrained' for the bundled network, or 'none' for Copy "
+                        "(default: none)")
     p.add_argument("--refine", type=int, default=0,
                    help="test-time optimisation steps when retargeting here (default 0: none)")
     p.add_argument("--out", help="the video: .gif, or .mp4 (needs imageio-ffmpeg; else a GIF is written)")
@@ -77,6 +78,8 @@ def run(args) -> int:
 
         if args.ckpt.lower() == "none":
             retargeter, how = Retargeter.copy(), "Copy"
+        elif args.ckpt == "pretrained":
+            retargeter, how = Retargeter.pretrained(), "bundled network"
         else:
             retargeter, how = Retargeter.from_checkpoint(args.ckpt), Path(args.ckpt).stem
         if args.refine:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -22,9 +23,10 @@ def add_arguments(p) -> None:
                    help=f"test-time optimisation steps (--refine alone: {DEFAULT_REFINE_STEPS}; default 0 with a "
                         f"checkpoint, {DEFAULT_REFINE_STEPS} with --ckpt none); it cleans the source's "
                         "interpenetration and pushes the arms out of the target's body (meshret.refine)")
-    p.add_argument("--place-arms", action="store_true",
+    p.add_argument("--place-arms", action=argparse.BooleanOptionalAction, default=None,
                    help="put the hands on the source's contacts and the arms out of the target's body after the "
-                        "network (an analytic stage, meshret.nets.arm_placement; about 0.1 s per 30 frames)")
+                        "network (an analytic stage, meshret.nets.arm_placement). Default: the network's own output "
+                        "stage (the bundled network has one); --no-place-arms: the bare network")
     p.add_argument("--joint-map", "--mapping", dest="mapping", metavar="FILE",
                    help="joint mapping file for the motion's rig (JSON/YAML {their_name: canonical_name})")
     p.add_argument("--animation", help="animation name or index (glTF/FBX motions)")
@@ -49,6 +51,8 @@ def run(args) -> int:
         refine = args.refine or 0
     if args.place_arms:
         how += " + arm placement"
+    elif args.place_arms is False:
+        how += ", no arm placement"
     motion, source, target = load_clip_and_characters(args.motion, args.source, args.target, args.mapping,
                                                       args.animation)
     print(f"loaded {motion.name} ({motion.num_frames} frames at {motion.fps:g} fps), {source.name} -> {target.name} "

@@ -13,7 +13,8 @@ Per frame and side (left, right), on the target posed with the incoming rotation
 1. **Contact transfer** (the DMI field's idea, for the near pairs only). A hand sensor ``k`` within
    ``reach`` arm radii of a body sensor ``l`` on the source has the offset ``o = F_l^A (p_k − p_l)`` in
    ``l``'s tangent frame ``F = [n; t; b]``, scaled by ``R_B / R_A``, its normal part at least
-   ``contact_margin`` arm radii (a source hand sunk into its own body is put just above the surface).
+   ``contact_margin`` arm radii (a source hand sunk into its own body is put just above the surface,
+   or with ``mirror`` as far outside as it is inside: the pair keeps the distance the metric compares).
    On the target it should sit at ``p̂ = q_l + (F_l^B)ᵀ o``: the same place on the same semantic sensor,
    at the distance the Contact Error compares. The hand's displacement is the weighted mean of
    ``p̂ − p_k`` over the pairs, weights ``w = clamp(reach − a, 0, 1)`` with ``a = ‖p_k − p_l‖ / R_A``
@@ -32,7 +33,10 @@ Per frame and side (left, right), on the target posed with the incoming rotation
    torso's orientation is the incoming one exactly.
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
-jitter, and the stage runs ``passes`` times (each pass re-poses what it moved). Measured on the held-out
+jitter, and the stage runs ``passes`` times (each pass re-poses what it moved). Being low-passed, they
+can be computed on every ``stride``-th frame only and interpolated (the solve still runs on every
+frame): stride 3 is about 3× faster with wrists within 0.13 cm of the every-frame result on average
+(Angry, Mousey → Goblin_D_Shareyko). Measured on the held-out
 real pairs (README, "Arm placement"): contact error falls well below Copy's, penetration stays near it.
 
 Shapes: see :func:`place_arms`. Units: cm.
@@ -71,6 +75,10 @@ class PlacementOptions:
     contact_push: float = 1.0  #: share of the wrist's push-out kept while the hand holds a contact
     contact_passes: int = 2  #: the first passes place the hands on the contacts; the rest only push out
     max_push: float = 0.5  #: arm radii: the most a pass's push-out moves an elbow or a wrist
+    stride: int = 1  #: frames: contacts and push-outs are computed on every stride-th frame and interpolated
+    arm_samples: int = 256  #: surface samples on the arms the push-out reads (meshret.retarget draws them)
+    sunk_weight: float = 1.0  #: weight of a source contact whose hand is inside the source's own body
+    mirror: bool = False  #: a source hand sunk into its own body is placed as far outside the target's (not on it)
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -157,14 +165,41 @@ def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return y.reshape(B, -1, T).transpose(1, 2).reshape(x.shape)
 
 
+def every_nth_frame(T: int, stride: int) -> torch.Tensor:
+    """(T',) the frames ``0, stride, 2 stride, ...`` and the last one (all T frames for ``stride <= 1``)."""
+    idx = torch.arange(0, T, max(1, int(stride)))
+    if idx[-1] != T - 1:
+        idx = torch.cat([idx, torch.tensor([T - 1])])
+    return idx
+
+
+def interpolate_frames(y: torch.Tensor, idx: torch.Tensor, T: int) -> torch.Tensor:
+    """(B, T', ...) values on the increasing frames ``idx`` (first 0, last T − 1) -> (B, T, ...), linear
+    between them."""
+    if len(idx) == 1:
+        return y.expand(y.shape[0], T, *y.shape[2:])
+    t = torch.arange(T)
+    hi = torch.searchsorted(idx, t).clamp(1, len(idx) - 1)
+    lo = hi - 1
+    w = ((t - idx[lo]).to(y.dtype) / (idx[hi] - idx[lo]).to(y.dtype)).reshape(1, T, *([1] * (y.ndim - 2)))
+    return y[:, lo] * (1.0 - w) + y[:, hi] * w
+
+
 def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, reach: float,
-                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0):
+                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0, mirror: bool = False,
+                         sunk_weight: float = 1.0):
     """Where each hand should move to hold the source's contacts (step 1 of the module).
 
     Args:
         posed_src, posed_tgt: (B, T, S, 4, 3) posed sensors on the source and on the target.
         hands: (K,) hand sensor indices of one side; body: (L,) body sensor indices.
         radius_src, radius_tgt: (B,) arm radii, cm. valid_src, valid_tgt: (B, S) bool or None.
+        normal_margin: arm radii, the least normal part of a transferred offset.
+        mirror: a negative normal part (the source's hand inside its own body) is mirrored to the outside,
+            not cut to 0: the pair keeps its distance (the Contact Error's ``a``) without the hand entering
+            the target.
+        sunk_weight: the weight of a pair whose source hand is behind the body sensor's tangent plane
+            (a hand sunk into the source's own body: a contact the source's mesh does not really make).
 
     Returns:
         ``(delta, alpha)``: (B, T, 3) the hand's displacement (cm) and (B, T) its contact strength in [0, 1].
@@ -188,17 +223,23 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
     bl = body[l]
     Fa, Fb = posed_src[b, t, bl, 1:], posed_tgt[b, t, bl, 1:]  # (N, 3, 3) rows [n; t; b]
     o = torch.einsum("nij,nj->ni", Fa, pk[b, t, k] - pl[b, t, l])  # (N, 3) in the source sensor's frame
+    B, T = w.shape[:2]
+    frame = b * T + t
+    if sunk_weight != 1.0:  # a pair whose source hand is behind the body sensor's tangent plane (inside)
+        wn = torch.where(o[:, 0] < 0, wn * sunk_weight, wn)
+        wsum = torch.zeros(B * T, dtype=w.dtype, device=w.device).index_add(0, frame, wn).reshape(B, T)
+        alpha = torch.zeros(B * T, dtype=w.dtype, device=w.device).scatter_reduce(
+            0, frame, wn, "amax", include_self=True).reshape(B, T)
+    else:
+        wsum = w.sum((-1, -2))
+        alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
     scale = (radius_tgt / radius_src)[b][:, None]
-    o = torch.cat([o[:, :1].clamp(min=0.0), o[:, 1:]], -1) * scale
+    o = torch.cat([o[:, :1].abs() if mirror else o[:, :1].clamp(min=0.0), o[:, 1:]], -1) * scale
     if normal_margin:
         o = torch.cat([o[:, :1].clamp(min=normal_margin * radius_tgt[b][:, None]), o[:, 1:]], -1)
     disp = posed_tgt[b, t, bl, 0] + torch.einsum("nij,ni->nj", Fb, o) - posed_tgt[b, t, hands[k], 0]
-    B, T = w.shape[:2]
-    frame = b * T + t
     num = torch.zeros(B * T, 3, dtype=w.dtype, device=w.device).index_add(0, frame, wn[:, None] * disp)
-    wsum = w.sum((-1, -2))
     delta = num.reshape(B, T, 3) / wsum.clamp(min=1e-6)[..., None]
-    alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
     return delta, alpha
 
 
@@ -235,7 +276,7 @@ def sdf_pushes(arm_pts, sdf, A_R, A_t, margin: float):
     x = arm_pts.detach()[0]
     R, t = A_R[0].detach(), A_t[0].detach()
     with torch.no_grad():
-        depth = (margin - sdf.query(x, R, t)).clamp(min=0.0)  # (T, P)
+        depth = (margin - sdf.query(x, R, t, skip_far=True)).clamp(min=0.0)  # (T, P)
     direction = torch.zeros_like(x)
     fi, pi = (depth > 0).nonzero(as_tuple=True)  # the field's gradient is needed where a sample pushes only
     if len(fi):
@@ -326,35 +367,46 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if samples is not None and opts.push:
         rows, weights, n_arm = samples
         seg, frac = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)  # one target (see Args)
+    B, T = q.shape[:2]
+    # the displacements are low-passed over ``sigma`` frames: they are computed on every ``stride``-th
+    # frame (and the last) and interpolated, the solve runs on every frame
+    idx = every_nth_frame(T, opts.stride)
+    strided = len(idx) < T
+    posed_src_s = posed_src[:, idx] if strided else posed_src
+    root_s = root[:, idx] if strided else root
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
-        B, T = q.shape[:2]
+        R_s = R[:, idx] if strided else R
         wrist = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         elbow = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         if n_pass == 0:
             alpha = torch.zeros(B, T, 2, dtype=R.dtype)
         contact = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         if opts.contact and n_pass < opts.contact_passes:
-            posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R, root, tgt["offsets"], CANONICAL_PARENTS)
-            per_side = [contact_displacement(posed_src, posed_tgt, k.to(q.device), body.to(q.device),
+            posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS)
+            per_side = [contact_displacement(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
                                              src["arm_radius"], tgt["arm_radius"], opts.reach,
-                                             src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin)
+                                             src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin,
+                                             opts.mirror, opts.sunk_weight)
                         for k in sides]
             # stacked, not written into slices: the stage is differentiable (meshret.nets.placed trains
             # through it) and autograd refuses tensors changed in place after use
             contact = torch.stack([d * al[..., None] for d, al in per_side], 2)
             alpha = torch.stack([al for _, al in per_side], 2)
+            if strided:
+                contact, alpha = interpolate_frames(contact, idx, T), interpolate_frames(alpha, idx, T)
             wrist = wrist + contact
         if seg is not None:
             # with a distance grid only the arm samples are read (the body samples are its stand-in)
             n_posed = n_arm if sdf is not None else rows.shape[1]
-            posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R, root, tgt["offsets"], CANONICAL_PARENTS)
+            posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS)
             if sdf is not None:
                 from ..kinematics import skinning_transforms
                 from ..sensors.fk import rest_positions_from_offsets
 
                 rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
-                A_R, A_t = skinning_transforms(g_rot, g_pos, rest[:, None])
+                A_R, A_t = skinning_transforms(g_rot[:, idx] if strided else g_rot, g_pos[:, idx] if strided else g_pos,
+                                               rest[:, None])
                 depth, direction = sdf_pushes(posed[:, :, :n_arm, 0], sdf, A_R, A_t, opts.margin)
                 e_push, w_push = segment_displacements(depth, direction, seg, frac)
             else:
@@ -364,6 +416,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             r = opts.max_push * tgt["arm_radius"].reshape(-1, 1, 1, 1)
             e_push = e_push * (r / e_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
             w_push = w_push * (r / w_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
+            if strided:
+                e_push, w_push = interpolate_frames(e_push, idx, T), interpolate_frames(w_push, idx, T)
             elbow = elbow + e_push
             wrist = wrist + (1.0 - (1.0 - opts.contact_push) * alpha[..., None]) * w_push
         wrist, elbow = gaussian_smooth(wrist, opts.sigma), gaussian_smooth(elbow, opts.sigma)

@@ -133,6 +133,22 @@ class LightPairEncoder(nn.Module):
         return self.out(torch.cat(latents, -1))
 
 
+def validated_placement(node: dict | None, path: str) -> dict | None:
+    """A recipe's placement node as a plain dict, checked against
+    :class:`~meshret.nets.arm_placement.PlacementOptions` (a wrong key fails when the recipe is built)."""
+    if node is None:
+        return None
+    from ..errors import ConfigError
+    from .arm_placement import PlacementOptions
+
+    node = dict(node)
+    try:
+        PlacementOptions(**node)
+    except TypeError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+    return node
+
+
 @ENCODERS.register("meshret_light")
 class LightRetargeterNet(nn.Module):
     """Arm corrections from Copy, predicted from the source's and the Copy pose's fields (see the module).
@@ -145,6 +161,9 @@ class LightRetargeterNet(nn.Module):
             dominate).
         field_dim, pointnet_layers, chunk_points: accepted and ignored, so the base recipe's model
             node can be inherited.
+        output_placement: :class:`~meshret.nets.arm_placement.PlacementOptions` of the arm placement that
+            :class:`meshret.retarget.Retargeter` runs over the whole clip after this network (its output
+            stage at inference; it has no weights and is not trained through), or None: none.
     """
 
     #: the task gives this network the Copy pose's sensors, field and joints (see MeshRetTask.retarget)
@@ -153,8 +172,9 @@ class LightRetargeterNet(nn.Module):
     def __init__(self, d_model: int = 64, layers: int = 2, heads: int = 4, ff: int = 128, dropout: float = 0.0,
                  widths: Sequence[int] = (32, 32, 64), groups: Sequence[str] = ("left_arm", "right_arm"),
                  clamp: float = 4.0, field_dim: int | None = None, pointnet_layers: int | None = None,
-                 chunk_points: int | None = None):
+                 chunk_points: int | None = None, output_placement: dict | None = None):
         super().__init__()
+        self.output_placement = validated_placement(output_placement, "model.output_placement")
         self.groups = list(groups)
         self.clamp = float(clamp)
         self.pairs = LightPairEncoder(self.groups, widths, d_model)
@@ -167,6 +187,10 @@ class LightRetargeterNet(nn.Module):
         self.head = nn.Linear(d_model, len(ARM_JOINTS) * 6)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
+
+    def placement_options(self) -> dict | None:
+        """The output stage's options (what ``Retargeter.retarget(place_arms=...)`` takes), or None."""
+        return dict(self.output_placement) if self.output_placement is not None else None
 
     def pair_features(self, field_src, field_copy, posed_src, posed_copy, height_src, height_tgt, radius_src,
                       radius_tgt):

@@ -50,8 +50,10 @@ class PlacedLightRetargeterNet(LightRetargeterNet):
         self.sensor_layout = SENSOR_LAYOUTS.build(layout, path="model.layout")
 
     def placement_options(self) -> dict:
-        """The output stage's options as a plain dict (what ``Retargeter.retarget(place_arms=...)`` takes)."""
-        return asdict(self.placement)
+        """The output stage's options as a plain dict (what ``Retargeter.retarget(place_arms=...)`` takes):
+        the trained stage's, updated by ``output_placement`` where the recipe gives one (e.g. a push-out at
+        inference)."""
+        return {**asdict(self.placement), **(self.output_placement or {})}
 
     def forward(self, *args, src_geometry: dict | None = None, tgt_geometry: dict | None = None, **kwargs):
         """As :meth:`LightRetargeterNet.forward`, then the placement on the output rotations.

@@ -302,3 +302,86 @@ def test_place_arms_gradient_matches_finite_differences_on_a_held_contact(tiny_l
 def _hand_positions_copy(q, root, tgt, hands):
     _, pos = forward_kinematics(rotation_6d_to_matrix(q), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
     return pos[:, :, hands]
+
+
+def test_every_nth_frame_keeps_the_ends_and_interpolation_is_exact_on_a_linear_signal():
+    from meshret.nets.arm_placement import every_nth_frame, interpolate_frames
+
+    assert every_nth_frame(10, 3).tolist() == [0, 3, 6, 9]
+    assert every_nth_frame(11, 3).tolist() == [0, 3, 6, 9, 10]
+    assert every_nth_frame(5, 1).tolist() == list(range(5))
+    T = 11
+    idx = every_nth_frame(T, 4)
+    t = torch.arange(T, dtype=torch.float32)
+    line = torch.stack([2.0 * t - 1.0, -0.5 * t], -1)[None, :, None]  # (1, T, 1, 2)
+    torch.testing.assert_close(interpolate_frames(line[:, idx], idx, T), line)
+    # a single frame is held
+    one = torch.tensor([[[3.0]]])
+    assert interpolate_frames(one, torch.tensor([0]), 1).tolist() == [[[3.0]]]
+
+
+def test_contact_transfer_mirrors_a_hand_sunk_into_the_source_body():
+    """A source hand 1.5 radii *behind* its body sensor (inside the source's body): cut, the target's
+    hand would sit on the surface; mirrored, it sits 1.5 radii in front, so the pair keeps its distance."""
+    Fb = _frames(1)[0]
+    p_body = torch.tensor([0.0, 100.0, 0.0])
+    r = 4.0
+    p_hand = p_body - 1.5 * r * Fb[0] + 0.5 * r * Fb[1]
+    rows = lambda p, F: torch.cat([p[None], F], 0)  # noqa: E731
+    src = torch.stack([rows(p_hand, Fb), rows(p_body, Fb)])[None, None]
+    tgt = src.clone()
+    tgt[0, 0, 0, 0] = p_body + 3.0 * r * Fb[0]  # the target's hand somewhere in front
+    hands, body, radius = torch.tensor([0]), torch.tensor([1]), torch.tensor([r])
+    cut, _ = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0)
+    mirrored, _ = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0, mirror=True)
+    goal_cut, goal_mirror = tgt[0, 0, 0, 0] + cut[0, 0], tgt[0, 0, 0, 0] + mirrored[0, 0]
+    torch.testing.assert_close(goal_cut, p_body + 0.5 * r * Fb[1], atol=1e-4, rtol=0)
+    torch.testing.assert_close(goal_mirror, p_body + 1.5 * r * Fb[0] + 0.5 * r * Fb[1], atol=1e-4, rtol=0)
+    assert float((goal_mirror - p_body).norm()) == pytest.approx(float((p_hand - p_body).norm()), abs=1e-4)
+
+
+def test_a_strided_placement_is_close_to_the_every_frame_one(tiny_library):
+    """Contacts and push-outs on every 3rd frame, interpolated: the wrists land within a few millimetres
+    of the every-frame placement on a generated contact clip (its displacements are low-passed anyway)."""
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    motion = Motion(clip.root, clip.rotations, clip.fps).resample(30.0)
+    copy = Retargeter.copy()
+    every = copy.retarget(motion, source, target, place_arms={"stride": 1})
+    strided = copy.retarget(motion, source, target, place_arms={"stride": 3})
+    plain = copy.retarget(motion, source, target)
+    off = target.skeleton.offsets
+    wrists = [JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"]]
+    pos = {k: forward_kinematics(rotation_6d_to_matrix(m.rotations), m.root, off, CANONICAL_PARENTS)[1][:, wrists]
+           for k, m in (("every", every), ("strided", strided), ("plain", plain))}
+    moved = (pos["every"] - pos["plain"]).norm(dim=-1).max()
+    gap = (pos["strided"] - pos["every"]).norm(dim=-1)
+    assert moved > 1.0, moved  # the placement did move a wrist
+    assert gap.mean() < 0.05 * moved and gap.max() < 0.25 * moved, (gap.mean(), gap.max(), moved)
+
+
+def test_a_sunk_source_contact_can_be_weighted_down():
+    """One hand sensor in front of body sensor A and behind body sensor B (inside the source's body by
+    B's tangent plane): with ``sunk_weight`` 0 only A's goal pulls the hand, at A's full strength."""
+    F = torch.eye(3)  # rows [n; t; b]: normal +x
+    r = 4.0
+    pA, pB = torch.tensor([0.0, 0.0, 0.0]), torch.tensor([8.0, 2.0, 0.0])
+    p_hand = torch.tensor([4.0, 0.0, 0.0])  # 1 radius in front of A, 1 radius behind B (B's normal is +x)
+    rows = lambda p: torch.cat([p[None], F], 0)  # noqa: E731
+    src = torch.stack([rows(p_hand), rows(pA), rows(pB)])[None, None]
+    tgt = src.clone()
+    tgt[0, 0, 0, 0] += torch.tensor([0.0, 0.0, 6.0])  # the target's hand drifted off
+    hands, body, radius = torch.tensor([0]), torch.tensor([1, 2]), torch.tensor([r])
+    both, a_both = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0)
+    only_a, a_only = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0, sunk_weight=0.0)
+    # A's goal is the source offset (1 radius along +x), i.e. the source hand position itself
+    torch.testing.assert_close(tgt[0, 0, 0, 0] + only_a[0, 0], p_hand, atol=1e-4, rtol=0)
+    assert float(a_only) == pytest.approx(1.0) and float(a_both) == pytest.approx(1.0)
+    # with both, B's cut offset (normal part 0) pulls the goal towards B's surface point
+    goal_both = tgt[0, 0, 0, 0] + both[0, 0]
+    assert float((goal_both - p_hand).norm()) > 0.5
