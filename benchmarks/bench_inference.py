@@ -10,7 +10,9 @@
    ``new``: batched windows, the clip's source features once, the fast encoder. Untrained weights (the
    residual head randomised so the output is not Copy; speed does not depend on the values). The clip
    is a real Mixamo dance (House Dancing, Mousey -> Warrok_W_Kurniawan, from ../shared/data) or, when
-   that folder is absent, a procedural pair and a synthetic clip.
+   that folder is absent, a procedural pair and a synthetic clip. A network with an output stage (the
+   ``pretrained`` recipe's ``model.output_placement``) is timed with it (``new``, what users run) and
+   without it (``bare``).
 2. ``--gflops`` (on by default): the paper-size DMI encoder (d_model 256, 6 layers, 288 sensors, L = 20,
    every pair valid) on ``--frames`` frames, FLOPs counted analytically (``DMIEncoder.flops_per_frame``:
    2 per multiply-add of its Linear layers), beside a plain (N × 256) @ (256 × 256) matmul, N = 16,384,
@@ -98,15 +100,20 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
     with torch.no_grad():
         r.retarget(motion.slice(0, 4), src, tgt)  # sensor extraction (cached from here on)
     rows, outs = [], {}
+    own = getattr(r.task.net, "placement_options", None)
+    stage = own() if callable(own) else None
+    if stage:
+        print(f"  with the network's output stage (arm placement {stage}); 'bare': the network without it", flush=True)
+    runs = [(p, None) for p in paths] + ([("bare", False)] if stage and "new" in paths else [])
     for n in threads:
         torch.set_num_threads(n)
-        for path in paths:
+        for path, place in runs:
             set_path(r, path == "old")
             times, cpu = [], []
             for _ in range(repeats):
                 t0, c0 = time.perf_counter(), time.process_time()
                 with torch.no_grad():
-                    out = r.retarget(motion, src, tgt)
+                    out = r.retarget(motion, src, tgt, place_arms=place)
                 times.append(time.perf_counter() - t0)
                 cpu.append(time.process_time() - c0)
             outs[path] = out.rotations
@@ -114,14 +121,14 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
             rows.append({"recipe": recipe, "threads": n, "path": path, "frames": frames30, "median_s": med,
                          "fps": frames30 / med, "cpu_s": med_cpu, "times_s": [round(x, 2) for x in times],
                          "load": round(os.getloadavg()[0], 1)})
-            print(f"  {n} thread(s) {path:>3}: median {med:7.2f} s = {frames30 / med:7.1f} frames/s; "
+            print(f"  {n} thread(s) {path:>4}: median {med:7.2f} s = {frames30 / med:7.1f} frames/s; "
                   f"CPU {med_cpu:7.2f} s "
                   f"({', '.join(f'{x:.1f}' for x in times)}; load {os.getloadavg()[0]:.1f})", flush=True)
         if len(paths) == 2:
-            old, new = (x for x in rows[-2:])
+            old, new = (x for x in rows[-len(runs):][:2])
             print(f"  {n} thread(s): new / old speed = {new['fps'] / old['fps']:.2f}x wall, "
                   f"{old['cpu_s'] / new['cpu_s']:.2f}x CPU time", flush=True)
-    if len(outs) == 2:
+    if "old" in outs and "new" in outs:
         print(f"  max |old - new| of the output rotations (6D): {(outs['old'] - outs['new']).abs().max():.2e}")
     set_path(r, False)
     return rows

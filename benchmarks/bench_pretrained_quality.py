@@ -6,7 +6,10 @@ Sources are the held-out clips performed by the Mixamo performers (Mousey, Sport
 contacts (share of the source's hand contacts kept), jitter, hand-direction cosine (hand-to-head and
 hand-to-other-hand directions, source vs output) and the hips/spine deviation from Copy (degrees, the
 largest over frames). A pair passes when: penetration <= 0.75x Copy, contact error <= 0.7x Copy, kept
-contacts >= Copy, jitter <= 1.05x Copy, hand cosine >= Copy - 0.01, torso deviation <= 10 deg.
+contacts >= Copy, jitter <= 1.05x Copy, hand cosine >= Copy - 0.01, torso deviation <= 10 deg. The
+same bar is also read on the set as a whole (``pooled``: the means over the pairs, as the paper pools
+its test set). A network with its own output stage (``placement_options``) gets the rows ``network``
+(the network without that stage) and ``Copy+stage`` (Copy through that stage) too.
 
 Beside the network: ``--place-arms`` adds the rows model+place and Copy+place (the analytic arm
 placement), ``--refine N`` the row Copy+refine (and with ``--place-arms`` Copy+place+refine: the
@@ -43,6 +46,27 @@ def torso_deviation(character, motion, copy) -> float:
     return float(per_frame(ga, gb).max())
 
 
+def pooled_checks(rows: list[dict], name: str) -> tuple[dict, dict]:
+    """The bar on the held-out set as a whole (each pair weighted alike, as the paper's table pools its
+    test set): the row's mean over pairs against Copy's. Returns ``(figures, checks)``."""
+    mean = lambda row, key: sum(r[row][key] for r in rows) / len(rows)  # noqa: E731
+    f = {k: mean(name, k) / max(mean("Copy", k), 1e-9) for k in ("penetration", "contact_error", "jitter")}
+    f.update(kept=mean(name, "kept"), kept_copy=mean("Copy", "kept"), hand_cos=mean(name, "hand_cos"),
+             hand_cos_copy=mean("Copy", "hand_cos"), torso_deg=max(r[name]["torso_deg"] for r in rows))
+    checks = {"penetration": f["penetration"] <= 0.75, "contact_error": f["contact_error"] <= 0.7,
+              "kept": f["kept"] >= f["kept_copy"], "jitter": f["jitter"] <= 1.05,
+              "hand_cos": f["hand_cos"] >= f["hand_cos_copy"] - 0.01, "torso": f["torso_deg"] <= 10.0}
+    return f, checks
+
+
+def pooled_line(rows: list[dict], name: str) -> str:
+    f, checks = pooled_checks(rows, name)
+    return (f"{name}: pooled over the {len(rows)} pairs: penetration {f['penetration']:.2f}x, contact error "
+            f"{f['contact_error']:.2f}x, kept {f['kept']:.3f} vs {f['kept_copy']:.3f}, jitter {f['jitter']:.3f}x, "
+            f"hand cosine {f['hand_cos']:.3f} vs {f['hand_cos_copy']:.3f}, torso {f['torso_deg']:.1f} deg: "
+            + ("PASS" if all(checks.values()) else "fail: " + ",".join(k for k, v in checks.items() if not v)))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ckpt", default="pretrained", help="checkpoint, or 'pretrained' for the bundled weights")
@@ -75,6 +99,8 @@ def main(argv=None) -> int:
     model = None if args.no_model else (Retargeter.pretrained() if args.ckpt == "pretrained"
                                          else Retargeter.from_checkpoint(args.ckpt))
     copy = Retargeter.copy()
+    own = getattr(model.task.net, "placement_options", None) if model is not None else None
+    own_stage = bool(own() if callable(own) else None)
     geometry = MetricGeometry("paper")
     chars = {}
 
@@ -103,6 +129,13 @@ def main(argv=None) -> int:
                     t1 = time.perf_counter()
                     out["model"] = model.retarget(m, src, tgt)
                     seconds["model"] = time.perf_counter() - t1
+                    if own_stage:  # the network without its output stage, and Copy through that stage
+                        t1 = time.perf_counter()
+                        out["network"] = model.retarget(m, src, tgt, place_arms=False)
+                        seconds["network"] = time.perf_counter() - t1
+                        t1 = time.perf_counter()
+                        out["Copy+stage"] = copy.retarget(m, src, tgt, place_arms=own())
+                        seconds["Copy+stage"] = time.perf_counter() - t1
                 t2 = time.perf_counter()
                 if args.place_arms and not args.no_model:
                     out["model+place"] = model.retarget(m, src, tgt, place_arms=True)
@@ -158,6 +191,8 @@ def main(argv=None) -> int:
         print(f"{name}: median ratios to Copy: penetration {med('penetration'):.2f}x, contact error "
               f"{med('contact_error'):.2f}x, jitter {med('jitter'):.2f}x; pairs passing all: "
               f"{sum(all(r['pass'][name].values()) for r in rows)}/{len(rows)}")
+    for name in (rows[0]["pass"] if rows else []):
+        print(pooled_line(rows, name))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -108,3 +108,49 @@ def test_retarget_without_ckpt_uses_the_bundled_network(tmp_path, tiny_data_root
                                               meshret.load_character(tmp_path / "src.glb"),
                                               meshret.load_character(tmp_path / "tgt.glb"))
     assert (out.rotations - copy.rotations).abs().max() > 1e-3
+
+
+def test_the_bundled_network_runs_its_output_stage_unless_told_not_to(tmp_path, tiny_data_root):
+    """The real CLI: without flags the written clip is the Python default (network + its arm placement),
+    with ``--no-place-arms`` the bare network's; the two differ. ``meshret render --ckpt pretrained``
+    renders the same default."""
+    import subprocess
+    import sys
+
+    import meshret
+    from meshret.io.gltf import write_gltf_animation
+    from meshret.procedural.build import data_root, load_index, load_procedural_character, load_procedural_clips
+    from meshret.retarget import Retargeter
+    from meshret.rotations import rotation_6d_to_matrix
+
+    folder = next(data_root().glob("procedural-*"))
+    names = [c["name"] for c in load_index(folder)["characters"]][:2]
+    src, tgt = (load_procedural_character(folder, n) for n in names)
+    clip = load_procedural_clips(folder, src.name)["clips"][0]
+    motion = meshret.Motion(clip["root"], clip["rotations"], 30.0, list(meshret.CANONICAL_JOINTS), name="clip")
+    write_gltf_animation(tmp_path / "src.glb", src, motion.slice(0, 40))
+    write_gltf_animation(tmp_path / "tgt.glb", tgt, motion.slice(0, 2))
+    base = [sys.executable, "-m", "meshret", "retarget", "--motion", str(tmp_path / "src.glb"),
+            "--target", str(tmp_path / "tgt.glb")]
+    for flags, name in (([], "default.bvh"), (["--no-place-arms"], "bare.bvh")):
+        proc = subprocess.run(base + flags + ["--out", str(tmp_path / name)], capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "no arm placement" in proc.stdout
+    clip_in = meshret.load_motion(tmp_path / "src.glb")
+    a, b = meshret.load_character(tmp_path / "src.glb"), meshret.load_character(tmp_path / "tgt.glb")
+    r = Retargeter.pretrained()
+    assert r.task.net.placement_options()["push"] is True
+    for name, place in (("default.bvh", None), ("bare.bvh", False)):
+        written = rotation_6d_to_matrix(meshret.load_motion(tmp_path / name).rotations)
+        api = rotation_6d_to_matrix(r.retarget(clip_in, a, b, place_arms=place).rotations)
+        assert (written - api).abs().max() < 1e-3, name
+    d = rotation_6d_to_matrix(meshret.load_motion(tmp_path / "default.bvh").rotations)
+    e = rotation_6d_to_matrix(meshret.load_motion(tmp_path / "bare.bvh").rotations)
+    assert (d - e).abs().max() > 1e-3
+    proc = subprocess.run([sys.executable, "-m", "meshret", "render", "--motion", str(tmp_path / "src.glb"),
+                           "--target", str(tmp_path / "tgt.glb"), "--ckpt", "pretrained",
+                           "--sheet", str(tmp_path / "sheet.png"), "--sheet-frames", "2"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "sheet.png").stat().st_size > 0

@@ -7,6 +7,9 @@ description: >-
   (push-out, kept contacts, hand placement, smooth corrections), so one pass does what the optimiser
   does in minutes. Real characters and clips from ../shared/data (Mixamo, Bandai as unpaired sources)
   with the procedural bodies; Mutant and Goblin_D_Shareyko and three Mixamo clips held out.
+  At inference the arm placement runs after it (model.output_placement; --no-place-arms leaves it out):
+  held-out penetration 0.64x Copy and contact error 0.90x pooled over the 12 pairs, 2 of 12 pass issue
+  14's whole bar; the network alone 0.96x and 1.15x.
 seed: 0
 data:
   dataset:
@@ -29,7 +32,14 @@ data:
   val_per_split: 32
 layout: {type: paper}
 field: {type: dmi, L: 4, proximal_ratio: 0.75, groups: {left_arm: [right_arm, head, torso], right_arm: [left_arm, head, torso]}}
-model: {type: meshret_light, d_model: 64, layers: 2, heads: 4, ff: 128, widths: [16, 32, 64], dropout: 0.0}
+model:
+  {type: meshret_light, d_model: 64, layers: 2, heads: 4, ff: 128, widths: [16, 32, 64], dropout: 0.0,
+   # the arm placement run after the network over the whole clip at inference (no weights, not trained
+   # through; meshret.nets.arm_placement): hands on the source's contacts, a sunk source hand mirrored
+   # outside, three passes of push-out from the target's distance grid on every 3rd frame. Chosen on seen
+   # pairs (4 seen clips x 3 seen characters), README "The bundled network"
+   output_placement: {push: true, mirror: true, contact_margin: 0.8, passes: 3, max_push: 0.35, stride: 3,
+                      arm_samples: 128}}
 discriminator: {type: temporal_conv, channels: 16, layers: 1}
 losses:
   rec: {type: rec, weight: 0.5}

@@ -68,3 +68,29 @@ def test_the_training_forward_runs_the_stage_and_inference_runs_it_once_over_the
     assert (raw["q"] - q).abs().max() > 1e-3  # the randomised residual is not Copy
     assert (placed["q"] - raw["q"]).abs().max() > 1e-3
     torch.testing.assert_close(placed["q"], expected)
+
+
+def test_a_light_network_runs_its_output_placement_unless_told_not_to(tiny_library):
+    """``model.output_placement``: Retargeter's default runs it over the clip after the network (the same
+    as asking for those options), ``place_arms=False`` gives the bare network; a wrong key fails the build."""
+    import pytest
+
+    from meshret.errors import ConfigError
+    from meshret.retarget import Retargeter
+    from meshret.task import MeshRetTask
+
+    torch.set_num_threads(1)
+    motion, source, target = _contact_clip(tiny_library)
+    node = {"push": False, "contact_margin": 0.8, "mirror": True}
+    torch.manual_seed(0)
+    recipe = to_plain(load_recipe("pretrained", TINY + [f"model.output_placement={node}"]))
+    task = MeshRetTask(recipe)
+    shipped = to_plain(load_recipe("pretrained"))["model"]["output_placement"]
+    assert task.net.placement_options() == {**shipped, **node}  # the override updates the recipe's node
+    node = task.net.placement_options()
+    r = Retargeter(task)
+    default, bare, asked = (r.retarget(motion, source, target, place_arms=p) for p in (None, False, node))
+    torch.testing.assert_close(default.rotations, asked.rotations)
+    assert (default.rotations - bare.rotations).abs().max() > 1e-2
+    with pytest.raises(ConfigError, match="output_placement"):
+        MeshRetTask(to_plain(load_recipe("pretrained", TINY + ["model.output_placement={pushh: true}"])))
