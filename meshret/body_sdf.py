@@ -99,7 +99,8 @@ class BodySDF:
                 counts as 0, so its value is :data:`PENALTY` instead of ``sdf + PENALTY``: a point
                 whose every piece is such reads about :data:`PENALTY` cm (far outside) instead of at
                 least ``PENALTY`` minus the body's depth; the answer is unchanged wherever any piece
-                owns the surface near the point. About 3× faster for arm samples (most are near one or two pieces).
+                owns the surface near the point. 1.8× faster on Goblin_D_Shareyko's arm samples (most lie
+                in one or two pieces' regions).
 
         Returns:
             (T, P) signed distances, differentiable in ``points`` and the transforms.

@@ -77,7 +77,6 @@ class PlacementOptions:
     max_push: float = 0.5  #: arm radii: the most a pass's push-out moves an elbow or a wrist
     stride: int = 1  #: frames: contacts and push-outs are computed on every stride-th frame and interpolated
     arm_samples: int = 256  #: surface samples on the arms the push-out reads (meshret.retarget draws them)
-    sunk_weight: float = 1.0  #: weight of a source contact whose hand is inside the source's own body
     mirror: bool = False  #: a source hand sunk into its own body is placed as far outside the target's (not on it)
 
 
@@ -186,8 +185,7 @@ def interpolate_frames(y: torch.Tensor, idx: torch.Tensor, T: int) -> torch.Tens
 
 
 def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, reach: float,
-                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0, mirror: bool = False,
-                         sunk_weight: float = 1.0):
+                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0, mirror: bool = False):
     """Where each hand should move to hold the source's contacts (step 1 of the module).
 
     Args:
@@ -198,8 +196,6 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
         mirror: a negative normal part (the source's hand inside its own body) is mirrored to the outside,
             not cut to 0: the pair keeps its distance (the Contact Error's ``a``) without the hand entering
             the target.
-        sunk_weight: the weight of a pair whose source hand is behind the body sensor's tangent plane
-            (a hand sunk into the source's own body: a contact the source's mesh does not really make).
 
     Returns:
         ``(delta, alpha)``: (B, T, 3) the hand's displacement (cm) and (B, T) its contact strength in [0, 1].
@@ -225,14 +221,8 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
     o = torch.einsum("nij,nj->ni", Fa, pk[b, t, k] - pl[b, t, l])  # (N, 3) in the source sensor's frame
     B, T = w.shape[:2]
     frame = b * T + t
-    if sunk_weight != 1.0:  # a pair whose source hand is behind the body sensor's tangent plane (inside)
-        wn = torch.where(o[:, 0] < 0, wn * sunk_weight, wn)
-        wsum = torch.zeros(B * T, dtype=w.dtype, device=w.device).index_add(0, frame, wn).reshape(B, T)
-        alpha = torch.zeros(B * T, dtype=w.dtype, device=w.device).scatter_reduce(
-            0, frame, wn, "amax", include_self=True).reshape(B, T)
-    else:
-        wsum = w.sum((-1, -2))
-        alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
+    wsum = w.sum((-1, -2))
+    alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
     scale = (radius_tgt / radius_src)[b][:, None]
     o = torch.cat([o[:, :1].abs() if mirror else o[:, :1].clamp(min=0.0), o[:, 1:]], -1) * scale
     if normal_margin:
@@ -367,6 +357,12 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if samples is not None and opts.push:
         rows, weights, n_arm = samples
         seg, frac = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)  # one target (see Args)
+    rest = None
+    if seg is not None and sdf is not None:
+        from ..kinematics import skinning_transforms
+        from ..sensors.fk import rest_positions_from_offsets
+
+        rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
     B, T = q.shape[:2]
     # the displacements are low-passed over ``sigma`` frames: they are computed on every ``stride``-th
     # frame (and the last) and interpolated, the solve runs on every frame
@@ -387,7 +383,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             per_side = [contact_displacement(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
                                              src["arm_radius"], tgt["arm_radius"], opts.reach,
                                              src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin,
-                                             opts.mirror, opts.sunk_weight)
+                                             opts.mirror)
                         for k in sides]
             # stacked, not written into slices: the stage is differentiable (meshret.nets.placed trains
             # through it) and autograd refuses tensors changed in place after use
@@ -401,10 +397,6 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             n_posed = n_arm if sdf is not None else rows.shape[1]
             posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS)
             if sdf is not None:
-                from ..kinematics import skinning_transforms
-                from ..sensors.fk import rest_positions_from_offsets
-
-                rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
                 A_R, A_t = skinning_transforms(g_rot[:, idx] if strided else g_rot, g_pos[:, idx] if strided else g_pos,
                                                rest[:, None])
                 depth, direction = sdf_pushes(posed[:, :, :n_arm, 0], sdf, A_R, A_t, opts.margin)

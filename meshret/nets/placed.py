@@ -26,7 +26,7 @@ from dataclasses import asdict
 
 from ..registry import ENCODERS, SENSOR_LAYOUTS
 from .arm_placement import PlacementOptions, place_arms
-from .light import LightRetargeterNet
+from .light import LightRetargeterNet, validated_placement
 
 
 @ENCODERS.register("meshret_light_placed")
@@ -45,8 +45,8 @@ class PlacedLightRetargeterNet(LightRetargeterNet):
 
     def __init__(self, *args, placement: dict | None = None, layout: str | dict = "paper", **kwargs):
         super().__init__(*args, **kwargs)
-        node = {"push": False, **dict(placement or {})}
-        self.placement = PlacementOptions(**node)
+        self.placement = PlacementOptions(**validated_placement({"push": False, **dict(placement or {})},
+                                                                "model.placement"))
         self.sensor_layout = SENSOR_LAYOUTS.build(layout, path="model.layout")
 
     def placement_options(self) -> dict:

@@ -36,8 +36,8 @@ model:
   {type: meshret_light, d_model: 64, layers: 2, heads: 4, ff: 128, widths: [16, 32, 64], dropout: 0.0,
    # the arm placement run after the network over the whole clip at inference (no weights, not trained
    # through; meshret.nets.arm_placement): hands on the source's contacts, a sunk source hand mirrored
-   # outside, three passes of push-out from the target's distance grid on every 3rd frame. Chosen on seen
-   # pairs (4 seen clips x 3 seen characters), README "The bundled network"
+   # outside, three passes of push-out from the target's distance grid on every 3rd frame. Chosen on 32
+   # seen pairs (2 performers x 4 seen clips x 4 seen characters), README "Its output stage"
    output_placement: {push: true, mirror: true, contact_margin: 0.8, passes: 3, max_push: 0.35, stride: 3,
                       arm_samples: 128}}
 discriminator: {type: temporal_conv, channels: 16, layers: 1}

@@ -364,24 +364,3 @@ def test_a_strided_placement_is_close_to_the_every_frame_one(tiny_library):
     assert moved > 1.0, moved  # the placement did move a wrist
     assert gap.mean() < 0.05 * moved and gap.max() < 0.25 * moved, (gap.mean(), gap.max(), moved)
 
-
-def test_a_sunk_source_contact_can_be_weighted_down():
-    """One hand sensor in front of body sensor A and behind body sensor B (inside the source's body by
-    B's tangent plane): with ``sunk_weight`` 0 only A's goal pulls the hand, at A's full strength."""
-    F = torch.eye(3)  # rows [n; t; b]: normal +x
-    r = 4.0
-    pA, pB = torch.tensor([0.0, 0.0, 0.0]), torch.tensor([8.0, 2.0, 0.0])
-    p_hand = torch.tensor([4.0, 0.0, 0.0])  # 1 radius in front of A, 1 radius behind B (B's normal is +x)
-    rows = lambda p: torch.cat([p[None], F], 0)  # noqa: E731
-    src = torch.stack([rows(p_hand), rows(pA), rows(pB)])[None, None]
-    tgt = src.clone()
-    tgt[0, 0, 0, 0] += torch.tensor([0.0, 0.0, 6.0])  # the target's hand drifted off
-    hands, body, radius = torch.tensor([0]), torch.tensor([1, 2]), torch.tensor([r])
-    both, a_both = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0)
-    only_a, a_only = contact_displacement(src, tgt, hands, body, radius, radius, reach=3.0, sunk_weight=0.0)
-    # A's goal is the source offset (1 radius along +x), i.e. the source hand position itself
-    torch.testing.assert_close(tgt[0, 0, 0, 0] + only_a[0, 0], p_hand, atol=1e-4, rtol=0)
-    assert float(a_only) == pytest.approx(1.0) and float(a_both) == pytest.approx(1.0)
-    # with both, B's cut offset (normal part 0) pulls the goal towards B's surface point
-    goal_both = tgt[0, 0, 0, 0] + both[0, 0]
-    assert float((goal_both - p_hand).norm()) > 0.5
