@@ -74,7 +74,7 @@ class MeshRetTask(L.LightningModule):
         #: D̂_B is computed only when some loss reads it (the light recipe's losses do not)
         self.needs_field_pred = "field_pred" in self.losses.keys
         #: surface samples of every bank character, when a loss reads them (see attach_characters)
-        self.needs_samples = "posed_samples_pred" in self.losses.keys
+        self.needs_samples = "posed_samples_pred" in self.losses.keys or bool(getattr(self.net, "reads_samples", False))
         self.samples = None
 
     def attach_characters(self, characters) -> None:
@@ -117,6 +117,8 @@ class MeshRetTask(L.LightningModule):
     def loss_context(self, batch) -> dict:
         dev = batch["q_src"].device
         src, tgt = _geometry(self.bank, batch["src"], dev), _geometry(self.bank, batch["tgt"], dev)
+        if getattr(self.net, "reads_samples", False):  # a stage inside the network pushes the arms out
+            tgt = {**tgt, "samples": self._target_samples(batch["tgt"], dev)}
         out, posed_src, selection, field_src = self.retarget(batch["q_src"], batch["root_src"], src, tgt)
         R_pred = rotation_6d_to_matrix(out["q"])
         posed_pred = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_pred, out["root"], tgt["offsets"],
@@ -129,14 +131,9 @@ class MeshRetTask(L.LightningModule):
         _, joints_src = forward_kinematics(R_src, batch["root_src"], src["offsets"][:, None], CANONICAL_PARENTS)
         _, joints_pred = forward_kinematics(R_pred, out["root"], tgt["offsets"][:, None], CANONICAL_PARENTS)
         extra = {}
-        if self.needs_samples:
-            if self.samples is None:
-                from .errors import ConfigError
-
-                raise ConfigError("losses: a loss reads surface samples; call task.attach_characters(...) first")
-            idx = batch["tgt"].long().cpu()
+        if "posed_samples_pred" in self.losses.keys:
+            rows, weights, _ = self._target_samples(batch["tgt"], dev)
             stride = int(self.recipe.get("samples_frame_stride", 2))
-            rows, weights = self.samples.rows[idx].to(dev), self.samples.weights[idx].to(dev)
             extra = {"posed_samples_pred": pose_sensors(rows, weights, R_pred[:, ::stride], out["root"][:, ::stride],
                                                         tgt["offsets"], CANONICAL_PARENTS),
                      "samples_n_arm": self.samples.n_arm}
@@ -145,6 +142,15 @@ class MeshRetTask(L.LightningModule):
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
                 "contact_groups": (self._hand_sensors.to(dev), self._body_sensors.to(dev)),
                 "disc_fake_logits": self.disc(out["q"])}
+
+    def _target_samples(self, tgt_idx, dev) -> tuple:
+        """``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)``: the batch targets' surface samples."""
+        if self.samples is None:
+            from .errors import ConfigError
+
+            raise ConfigError("surface samples are read (by a loss or the network's stage); call task.attach_characters(...) first")
+        idx = tgt_idx.long().cpu()
+        return self.samples.rows[idx].to(dev), self.samples.weights[idx].to(dev), self.samples.n_arm
 
     # -- training -------------------------------------------------------------------------------------
     def training_step(self, batch, batch_idx):

@@ -280,14 +280,17 @@ def sdf_pushes(arm_pts, sdf, A_R, A_t, margin: float):
 
 def segment_displacements(depth, direction, arm_seg, arm_frac):
     """(B, T, P) depths and (B, T, P, 3) directions of the arm samples -> (elbow, wrist) (B, T, 2, 3):
-    per segment the depth-weighted mean push (upper-arm pushes over the sample's fraction along the bone)."""
+    per segment the depth-weighted mean push (upper-arm pushes over the sample's fraction along the bone).
+    ``arm_seg``, ``arm_frac``: (P,) for one target, or (B, P) one row per batch item."""
     push = depth[..., None] * direction
+    if arm_seg.ndim == 2:  # per item: broadcast over the frames
+        arm_seg, arm_frac = arm_seg[:, None], arm_frac[:, None]
     out = []
     for seg in range(4):
         m = (arm_seg == seg).to(push.dtype)
         scale = 1.0 / arm_frac.clamp(min=MIN_FRACTION) if seg % 2 == 0 else torch.ones_like(arm_frac)
         wgt = depth * m
-        out.append((wgt[..., None] * push * scale[:, None]).sum(2) / wgt.sum(2).clamp(min=1e-6)[..., None])
+        out.append((wgt[..., None] * push * scale[..., None]).sum(-2) / wgt.sum(-1).clamp(min=1e-6)[..., None])
     return torch.stack([out[0], out[2]], 2), torch.stack([out[1], out[3]], 2)
 
 
@@ -339,8 +342,9 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             ``arm_radius`` (B,).
         posed_src: (B, T, S, 4, 3) the source's posed sensors.
         layout: the sensor layout (its contact groups and bone names).
-        samples: ``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)`` the target's surface samples, or None
-            (no push-out); every item of the batch is the same target (a clip's windows).
+        samples: ``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)`` the targets' surface samples, or None
+            (no push-out). With ``sdf`` every item of the batch is the same target (a clip's windows);
+            without, each item reads its own row (a training batch of many targets).
         opts: :class:`PlacementOptions`.
         sdf: the target's :class:`~meshret.body_sdf.BodySDF` (batch of one), or None: the push-out reads
             the body samples' tangent planes instead.
@@ -356,7 +360,12 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     seg = frac = None
     if samples is not None and opts.push:
         rows, weights, n_arm = samples
-        seg, frac = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)  # one target (see Args)
+        if sdf is not None:  # one target (see Args)
+            seg, frac = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)
+        else:  # (B, P): the segments follow the skin weights, no gradient flows through them
+            per_item = [arm_sample_segments(w, r, o, n_arm) for w, r, o in
+                        zip(weights.detach(), rows.detach(), tgt["offsets"].detach())]
+            seg, frac = torch.stack([x for x, _ in per_item]), torch.stack([f for _, f in per_item])
     rest = None
     if seg is not None and sdf is not None:
         from ..kinematics import skinning_transforms

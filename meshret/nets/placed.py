@@ -10,9 +10,11 @@ losses read the placed pose, so the residual is trained to be what the placement
 (elbows out of the body, shoulders where the teacher has them) while the placement holds the hands on
 the source's contacts.
 
-Only the contact transfer runs inside the network (``push: false`` by default): it reads the posed
+By default only the contact transfer runs inside the network (``push: false``): it reads the posed
 sensors alone, so training (30-frame windows of many targets) and inference (a whole clip, one target)
-compute the same function; the push-out is left to the residual and the penetration losses. At
+compute the same function; the push-out is left to the residual and the penetration losses. With
+``push: true`` the push-out runs inside too, in training on each target's surface samples (the body
+samples' tangent planes stand in for the distance grid a batch of many targets does not have). At
 inference :class:`meshret.retarget.Retargeter` runs the network's windows without the stage and the
 stage once over the whole clip (its Gaussian over time then sees the clip, not a window's edges);
 :attr:`PlacedLightRetargeterNet.placement` are its options.
@@ -43,6 +45,11 @@ class PlacedLightRetargeterNet(LightRetargeterNet):
     #: the task passes the characters' geometry dicts (``src_geometry``, ``tgt_geometry``) to forward
     reads_geometry = True
 
+    @property
+    def reads_samples(self) -> bool:
+        """Whether the stage inside reads the targets' surface samples (its push-out runs in training)."""
+        return bool(self.placement.push)
+
     def __init__(self, *args, placement: dict | None = None, layout: str | dict = "paper", **kwargs):
         super().__init__(*args, **kwargs)
         self.placement = PlacementOptions(**validated_placement({"push": False, **dict(placement or {})},
@@ -59,10 +66,14 @@ class PlacedLightRetargeterNet(LightRetargeterNet):
         """As :meth:`LightRetargeterNet.forward`, then the placement on the output rotations.
 
         ``src_geometry``, ``tgt_geometry``: the characters' bank dicts (``sensors``, ``sensor_weights``,
-        ``sensor_valid``, ``offsets``, ``arm_radius``; batch B); without them the stage is left out."""
+        ``sensor_valid``, ``offsets``, ``arm_radius``; batch B); without them the stage is left out. With
+        ``push`` the stage also reads ``tgt_geometry["samples"]`` = ``(rows (B, P, 4, 3), weights (B, P, 22),
+        n_arm)``, each item's surface samples (the task adds them, :attr:`reads_samples`): the push-out
+        then reads the body samples' tangent planes (a batch of many targets has no single distance grid)."""
         out = super().forward(*args, **kwargs)
         if src_geometry is None or tgt_geometry is None:
             return out
+        samples = tgt_geometry.get("samples") if self.placement.push else None
         q = place_arms(out["q"], out["root"], src_geometry, tgt_geometry, kwargs["posed_src"], self.sensor_layout,
-                       None, self.placement)
+                       samples, self.placement)
         return {**out, "q": q}

@@ -94,3 +94,63 @@ def test_a_light_network_runs_its_output_placement_unless_told_not_to(tiny_libra
     assert (default.rotations - bare.rotations).abs().max() > 1e-2
     with pytest.raises(ConfigError, match="output_placement"):
         MeshRetTask(to_plain(load_recipe("pretrained", TINY + ["model.output_placement={pushh: true}"])))
+
+
+def test_the_push_out_inside_a_batch_of_many_targets_is_each_target_alone(tiny_library):
+    """``push: true`` in training: each batch item reads its own target's surface samples (the body
+    samples' tangent planes, no distance grid). Two targets stacked must give what each gives alone, and
+    the push-out must change the contact-only result."""
+    from dataclasses import replace
+
+    from meshret.bank import CharacterBank
+    from meshret.nets.arm_placement import PlacementOptions, place_arms
+    from meshret.registry import SENSOR_LAYOUTS
+    from meshret.rotations import rotation_6d_to_matrix
+    from meshret.sensors import pose_sensors
+    from meshret.sensors.samples import stack_samples
+    from meshret.skeleton import CANONICAL_PARENTS
+
+    torch.set_num_threads(1)
+    motion, source, _ = _contact_clip(tiny_library)
+    targets = [c for n, c in tiny_library.characters.items() if n != source.name][:2]
+    layout = SENSOR_LAYOUTS.build("paper")
+    bank = CharacterBank.from_characters([source, source, *targets], layout)
+    src, tgt = bank.select(torch.tensor([0, 1])), bank.select(torch.tensor([2, 3]))
+    smp = stack_samples(targets, n_arm=64, n_body=192, seed=0)
+    q = motion.rotations[None, :12].expand(2, -1, -1, -1)
+    root = motion.root[None, :12].expand(2, -1, -1)
+    posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q), root,
+                             src["offsets"], CANONICAL_PARENTS)
+    opts = PlacementOptions(push=True, passes=2, stride=3, mirror=True, contact_margin=0.8)
+    both = place_arms(q, root, src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm), opts)
+    for i in range(2):
+        one = lambda d: {k: v[i:i + 1] for k, v in d.items()}  # noqa: E731
+        alone = place_arms(q[i:i + 1], root[i:i + 1], one(src), one(tgt), posed_src[i:i + 1], layout,
+                           (smp.rows[i:i + 1], smp.weights[i:i + 1], smp.n_arm), opts)
+        torch.testing.assert_close(both[i:i + 1], alone)
+    contact_only = place_arms(q, root, src, tgt, posed_src, layout, None, replace(opts, push=False))
+    assert (both - contact_only).abs().max() > 1e-3
+
+
+def test_the_staged_recipe_trains_through_the_push_out(tiny_library):
+    """``pretrained_staged``: the task hands the network its targets' samples, the loss reads the placed
+    pose, and the gradient reaches the residual head (zero at the start: Copy through the stage)."""
+    from meshret.bank import CharacterBank
+    from meshret.task import MeshRetTask
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    task = MeshRetTask(to_plain(load_recipe("pretrained_staged", TINY)))
+    assert task.net.reads_samples and task.needs_samples
+    chars = list(tiny_library.characters.values())[:3]
+    task.bank = CharacterBank.from_characters(chars, task.layout)
+    task.attach_characters(chars)
+    motion, _, _ = _contact_clip(tiny_library)
+    batch = {"q_src": motion.rotations[None, :10].expand(2, -1, -1, -1).clone(),
+             "root_src": motion.root[None, :10].expand(2, -1, -1).clone(),
+             "src": torch.tensor([0, 0]), "tgt": torch.tensor([1, 2]), "has_gt": torch.zeros(2)}
+    batch["q_gt"], batch["root_gt"] = batch["q_src"].clone(), batch["root_src"].clone()
+    ctx = task.loss_context(batch)
+    total, _ = task.losses(ctx)
+    total.backward()
+    assert task.net.head.weight.grad.abs().sum() > 0
