@@ -2,13 +2,15 @@ _base_: pretrained
 description: >-
   The bundled network's sizes trained through the whole output stage (issue 14): the light network's
   arm residual, then the arm placement the bundled model runs at inference (contact transfer, mirrored
-  sunk hands, three passes of push-out), and the losses read the placed pose. The bundled network was
-  trained without the stage, and the stage run after it keeps fewer contacts than Copy through the same
-  stage (held-out contact error 0.90x against 0.74x): its residual fights the placement. Here the
-  residual starts at zero (Copy through the stage) and learns what the stage should start from. In
-  training the push-out reads each target's surface samples (the body samples' tangent planes: a
-  batch of many targets has no single distance grid); at inference the target's distance grid, as the
-  bundled model.
+  sunk hands, three passes of push-out), and the losses read the placed pose. The residual starts at
+  zero (Copy through the stage). In training the push-out reads each target's surface samples (the body
+  samples' tangent planes: a batch of many targets has no single distance grid); at inference the
+  target's distance grid, as the bundled model. Measured (2,000 batches, 81 min, 2 threads), network
+  and stage against Copy: 32 seen pairs penetration 0.80x, contact error 0.45x, kept 0.431 (Copy 0.287),
+  jitter 1.057x; held-out 12 pairs 0.72x, 1.14x, 0.387 (Copy 0.415), 1.068x, 1 of 12 pass. Worse than
+  the bundled network (seen 0.82x, 0.39x, 0.465, 1.022x) and than Copy through the same stage, so not
+  the bundled model: the residual learns to move the arms before the stage and the stage does not undo
+  it (README "Trained through the whole output stage").
 model:   # the bundled network's sizes (a new type replaces the node, it does not merge into it)
   type: meshret_light_placed
   d_model: 64
