@@ -74,7 +74,9 @@ class MeshRetTask(L.LightningModule):
         #: D̂_B is computed only when some loss reads it (the light recipe's losses do not)
         self.needs_field_pred = "field_pred" in self.losses.keys
         #: surface samples of every bank character, when a loss reads them (see attach_characters)
-        self.needs_samples = "posed_samples_pred" in self.losses.keys or bool(getattr(self.net, "reads_samples", False))
+        #: the network's own stage pushes the arms out from the targets' samples (meshret.nets.placed)
+        self.net_reads_samples = bool(getattr(self.net, "reads_samples", False))
+        self.needs_samples = "posed_samples_pred" in self.losses.keys or self.net_reads_samples
         self.samples = None
 
     def attach_characters(self, characters) -> None:
@@ -117,7 +119,7 @@ class MeshRetTask(L.LightningModule):
     def loss_context(self, batch) -> dict:
         dev = batch["q_src"].device
         src, tgt = _geometry(self.bank, batch["src"], dev), _geometry(self.bank, batch["tgt"], dev)
-        if getattr(self.net, "reads_samples", False):  # a stage inside the network pushes the arms out
+        if self.net_reads_samples:  # a stage inside the network pushes the arms out
             tgt = {**tgt, "samples": self._target_samples(batch["tgt"], dev)}
         out, posed_src, selection, field_src = self.retarget(batch["q_src"], batch["root_src"], src, tgt)
         R_pred = rotation_6d_to_matrix(out["q"])
@@ -148,7 +150,8 @@ class MeshRetTask(L.LightningModule):
         if self.samples is None:
             from .errors import ConfigError
 
-            raise ConfigError("surface samples are read (by a loss or the network's stage); call task.attach_characters(...) first")
+            raise ConfigError("surface samples are read (by a loss or the network's stage); "
+                              "call task.attach_characters(...) first")
         idx = tgt_idx.long().cpu()
         return self.samples.rows[idx].to(dev), self.samples.weights[idx].to(dev), self.samples.n_arm
 

@@ -298,27 +298,29 @@ def arm_sample_segments(weights: torch.Tensor, rows: torch.Tensor, offsets: torc
     """Which arm segment each arm sample follows, and where along the upper arm it lies.
 
     Args:
-        weights: (P, 22) sample skin weights; rows: (P, 4, 3) rest samples; offsets: (22, 3) rest offsets.
+        weights: (*B, P, 22) sample skin weights; rows: (*B, P, 4, 3) rest samples; offsets: (*B, 22, 3)
+            rest offsets (``*B``: none for one target, one per batch item for many).
 
     Returns:
-        ``(segment, fraction)``: (n_arm,) long ``2 × side + (0 upper arm / clavicle, 1 forearm / hand)`` and
-        (n_arm,) the fraction along the upper arm (shoulder joint 0, elbow 1), clipped to [0, 1].
+        ``(segment, fraction)``: (*B, n_arm) long ``2 × side + (0 upper arm / clavicle, 1 forearm / hand)``
+        and (*B, n_arm) the fraction along the upper arm (shoulder joint 0, elbow 1), clipped to [0, 1].
     """
     from ..sensors.fk import rest_positions_from_offsets
 
-    rest = rest_positions_from_offsets(offsets[None], CANONICAL_PARENTS)[0]
-    w = weights[:n_arm]
-    seg = torch.zeros(n_arm, dtype=torch.long)
-    frac = torch.ones(n_arm)
+    rest = rest_positions_from_offsets(offsets, CANONICAL_PARENTS)
+    w = weights[..., :n_arm, :]
+    pts = rows[..., :n_arm, 0, :]
+    seg = torch.zeros(w.shape[:-1], dtype=torch.long, device=w.device)
+    frac = torch.ones(w.shape[:-1], dtype=w.dtype, device=w.device)
     for i, side in enumerate(SIDES):
         upper = [JOINT_INDEX[f"{side}{n}"] for n in ("Shoulder", "Arm")]
         lower = [JOINT_INDEX[f"{side}{n}"] for n in ("ForeArm", "Hand")]
-        wu, wl = w[:, upper].sum(1), w[:, lower].sum(1)
+        wu, wl = w[..., upper].sum(-1), w[..., lower].sum(-1)
         mine = (wu + wl) > 0.5
         seg = torch.where(mine, 2 * i + (wl > wu).long(), seg)
-        S, E = rest[JOINT_INDEX[f"{side}Arm"]], rest[JOINT_INDEX[f"{side}ForeArm"]]
-        axis = E - S
-        f = ((rows[:n_arm, 0] - S) @ axis / axis.dot(axis)).clamp(0.0, 1.0)
+        S, E = rest[..., JOINT_INDEX[f"{side}Arm"], :], rest[..., JOINT_INDEX[f"{side}ForeArm"], :]
+        axis = (E - S)[..., None, :]
+        f = (((pts - S[..., None, :]) * axis).sum(-1) / (axis * axis).sum(-1)).clamp(0.0, 1.0)
         frac = torch.where(mine & (wl <= wu), f, frac)
     return seg, frac
 
@@ -360,12 +362,10 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     seg = frac = None
     if samples is not None and opts.push:
         rows, weights, n_arm = samples
-        if sdf is not None:  # one target (see Args)
+        if sdf is not None:  # one target (see Args): (P,)
             seg, frac = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)
-        else:  # (B, P): the segments follow the skin weights, no gradient flows through them
-            per_item = [arm_sample_segments(w, r, o, n_arm) for w, r, o in
-                        zip(weights.detach(), rows.detach(), tgt["offsets"].detach())]
-            seg, frac = torch.stack([x for x, _ in per_item]), torch.stack([f for _, f in per_item])
+        else:  # each item its own target: (B, P); the segments follow the rest pose, no gradient through them
+            seg, frac = arm_sample_segments(weights.detach(), rows.detach(), tgt["offsets"].detach(), n_arm)
     rest = None
     if seg is not None and sdf is not None:
         from ..kinematics import skinning_transforms

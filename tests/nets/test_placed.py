@@ -154,3 +154,10 @@ def test_the_staged_recipe_trains_through_the_push_out(tiny_library):
     total, _ = task.losses(ctx)
     total.backward()
     assert task.net.head.weight.grad.abs().sum() > 0
+    # the push-out did run on the samples the task handed over: without it the placed pose differs
+    from dataclasses import replace
+
+    task.net.placement = replace(task.net.placement, push=False)
+    with torch.no_grad():
+        contact_only = task.loss_context(batch)["q_pred"]
+    assert (ctx["q_pred"].detach() - contact_only).abs().max() > 1e-3
