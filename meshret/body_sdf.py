@@ -87,6 +87,50 @@ class BodySDF:
         g = self._normalised(points).reshape(1, 1, 1, -1, 3)
         return torch.nn.functional.grid_sample(self.sdf, g, align_corners=True, padding_mode="border").reshape(-1)
 
+    def region_boxes(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(lo, hi)``: (J, 3) per piece, the box in grid_sample coordinates (x, y, z in [-1, 1]) outside
+        which its region grid reads exactly 0 (the voxels where ``m_j > 0``, widened by two voxels: one is
+        the reach of trilinear interpolation, the other a margin for rounding; a side that touches the grid's border is open, as the border
+        padding repeats it). Computed once per grid."""
+        boxes = getattr(self, "_boxes", None)
+        if boxes is None:
+            nz = self.region[:, 0] > 0  # (J, d, h, w), index order (z, y, x)
+            J = nz.shape[0]
+            lo = torch.full((J, 3), -float("inf"), dtype=self.region.dtype)
+            hi = torch.full((J, 3), float("inf"), dtype=self.region.dtype)
+            for axis in range(3):  # grid axis (z, y, x) -> coordinate 2 - axis
+                n = nz.shape[1 + axis]
+                occupied = nz.movedim(1 + axis, 1).flatten(2).any(-1)  # (J, n)
+                for j in range(J):
+                    idx = torch.nonzero(occupied[j]).squeeze(1)
+                    if len(idx) == 0:  # a piece that owns nothing: an empty box
+                        lo[j], hi[j] = float("inf"), -float("inf")
+                        continue
+                    # two voxels out, not one: a rounding of the normalised coordinate cannot cross it
+                    first, last = int(idx.min()) - 2, int(idx.max()) + 2
+                    if first > 0:
+                        lo[j, 2 - axis] = 2.0 * first / (n - 1) - 1.0
+                    if last < n - 1:
+                        hi[j, 2 - axis] = 2.0 * last / (n - 1) - 1.0
+            boxes = self._boxes = (lo, hi)
+        return boxes
+
+    def _regions_in_boxes(self, g: torch.Tensor) -> torch.Tensor:
+        """(J, T, P, 3) grid_sample coordinates of each piece's local points -> (J, T, P) ``m_j``, read
+        only inside each piece's :meth:`region_boxes` (0 outside, exactly what the grid gives there). On
+        a Mixamo body's arm samples about a fifth of the (piece, point) pairs lie in a box, and reading
+        the region grids was the largest part of the push-out's time."""
+        lo, hi = self.region_boxes()
+        inside = ((g >= lo[:, None, None].to(g.dtype)) & (g <= hi[:, None, None].to(g.dtype))).all(-1)
+        m = torch.zeros(g.shape[:-1], dtype=g.dtype, device=g.device)
+        for j in range(g.shape[0]):
+            sel = inside[j]
+            pts = g[j][sel]
+            if len(pts):
+                m[j][sel] = torch.nn.functional.grid_sample(self.region[j:j + 1], pts.reshape(1, 1, 1, -1, 3),
+                                                            align_corners=True, padding_mode="border").reshape(-1)
+        return m
+
     def query(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, skip_far: bool = False) -> torch.Tensor:
         """Signed distance of posed points to the posed body (cm, negative inside).
 
@@ -112,14 +156,15 @@ class BodySDF:
             # x_j = R_jᵀ (x − t_j), for every piece j: (J, T, P, 3)
             local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
             g = self._normalised(local)
-            m = torch.nn.functional.grid_sample(self.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
-                                                padding_mode="border").reshape(J, T, P)
-            if skip_far:
+            if skip_far:  # each piece's region read only inside the box where it can be nonzero
+                m = self._regions_in_boxes(g)
                 near = m > 0
                 s = torch.zeros(J, T, P, dtype=points.dtype, device=points.device)
                 s[near] = torch.nn.functional.grid_sample(self.sdf, g[near].reshape(1, 1, 1, -1, 3), align_corners=True,
                                                           padding_mode="border").reshape(-1)
             else:
+                m = torch.nn.functional.grid_sample(self.region, g.reshape(J, 1, 1, T * P, 3), align_corners=True,
+                                                    padding_mode="border").reshape(J, T, P)
                 s = torch.nn.functional.grid_sample(self.sdf, g.reshape(1, 1, 1, -1, 3), align_corners=True,
                                                     padding_mode="border").reshape(J, T, P)
             # a piece outside its own region is pushed far out (PENALTY cm at m = 0), without gradient:

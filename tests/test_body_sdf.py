@@ -174,3 +174,25 @@ def test_skipping_far_pieces_changes_nothing_near_the_body():
     (g_full,) = torch.autograd.grad(full[near].sum(), pts)
     (g_skip,) = torch.autograd.grad(sdf.query(pts, A_R, A_t, skip_far=True)[near].sum(), pts)
     torch.testing.assert_close(g_skip, g_full)
+
+
+@pytest.mark.parametrize("which", ["procedural", "real"])
+def test_region_boxes_read_exactly_what_the_full_region_grid_reads(which):
+    """Reading each piece's region grid only inside its box gives the full grid's values bit for bit:
+    outside the box the grid is 0 (truth: grid_sample over every point), on points spread over and
+    beyond the grid, so some lie on open (border) sides."""
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("obese", seed=3) if which == "procedural" else \
+        meshret.load_character(shared_path("mixamo", "characters", "Warrok_W_Kurniawan.npz"))
+    sdf = body_sdf(ch)
+    J = len(sdf.joints)
+    g = torch.rand(J, 3, 700, 3, generator=torch.Generator().manual_seed(0)) * 2.4 - 1.2
+    full = torch.nn.functional.grid_sample(sdf.region, g.reshape(J, 1, 1, -1, 3), align_corners=True,
+                                           padding_mode="border").reshape(J, 3, 700)
+    boxed = sdf._regions_in_boxes(g)
+    assert (full > 0).float().mean() > 0.01, "some points must fall where a piece owns the body"
+    lo, hi = sdf.region_boxes()
+    inside = ((g >= lo[:, None, None]) & (g <= hi[:, None, None])).all(-1)
+    assert inside.float().mean() < 0.8, "the boxes must leave points out for the test to mean anything"
+    assert torch.equal(boxed, full)

@@ -45,6 +45,26 @@ PAPER_GROUPS: dict[str, tuple[str, ...]] = {
 SEMANTIC_COLUMNS = ("b_i", "b_j", "l_i", "l_j", "phi_i", "phi_j")
 
 
+def _extreme_indices(x: torch.Tensor, k: int, largest: bool) -> torch.Tensor:
+    """(..., N) -> (..., k) indices of the ``k`` smallest (or largest) entries along the last axis, in
+    order (as ``topk(sorted=True)``). For the few slots a field keeps per part (the shipped recipes: 3
+    near, 1 far) ``k`` arg-min passes are 1.5-4x faster on CPU than ``topk`` over the (B, T, K, N)
+    distances, which was the largest single operation of the bundled network's inference."""
+    if k > 4:
+        return x.topk(k, dim=-1, largest=largest, sorted=True).indices
+    pick = torch.argmax if largest else torch.argmin
+    if k == 1:
+        return pick(x, -1, keepdim=True)
+    x = x.clone()
+    fill = float("-inf") if largest else float("inf")
+    out = []
+    for _ in range(k):
+        i = pick(x, -1, keepdim=True)
+        out.append(i)
+        x.scatter_(-1, i, fill)
+    return torch.cat(out, -1)
+
+
 @dataclass
 class GroupSelection:
     """Pairs of one interaction group.
@@ -277,7 +297,7 @@ class PairField:
             if n == 0:
                 continue
             k = min(n, N)
-            i = (dist + penalty if sign > 0 else dist - penalty).topk(k, dim=-1, largest=sign < 0, sorted=True).indices
+            i = _extreme_indices(dist + penalty if sign > 0 else dist - penalty, k, largest=sign < 0)
             glob = torch.index_select(cols, 0, i.reshape(-1)).reshape(i.shape)
             tgt_out[..., lo:lo + k] = glob
             if k < n:  # fewer sensors than slots: repeat the last, marked invalid below

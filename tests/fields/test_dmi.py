@@ -74,12 +74,14 @@ def _brute_selection(posed, valid, parts, obs_part, tgt_part, n_near, n_far):
 # ---------------------------------------------------------------------------------------------------- selection
 
 
-@pytest.mark.parametrize("ratio", [1.0, 0.0, 0.5])
-def test_selection_matches_brute_force(body, ratio):
+@pytest.mark.parametrize("L, ratio", [(10, 1.0), (10, 0.0), (10, 0.5), (4, 0.75), (2, 0.5)])
+def test_selection_matches_brute_force(body, L, ratio):
+    """Few slots per part (L = 4: 3 near and 1 far, as the shipped CPU recipes) take the arg-min path,
+    many take topk: both give the brute-force sets in order."""
     ch, s = body
     rot, root = smooth_poses(2, 6, seed=3)
     posed = posed_of(ch, s, rot, root)
-    field = DMIField(L=10, proximal_ratio=ratio)
+    field = DMIField(L=L, proximal_ratio=ratio)
     valid = s.valid[None].expand(2, -1)
     sel = field.select(posed, valid)
     parts = s.part
@@ -97,6 +99,21 @@ def test_selection_matches_brute_force(body, ratio):
             assert g.near.all()
         if ratio == 0.0:
             assert not g.near.any()
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 6])
+@pytest.mark.parametrize("largest", [False, True])
+def test_extreme_indices_equal_topk(k, largest):
+    """The arg-min passes that replace topk for few slots return topk's indices in topk's order."""
+    from meshret.fields.base import _extreme_indices
+
+    x = torch.randn(3, 5, 7, 40, generator=torch.Generator().manual_seed(k))
+    want = x.topk(k, dim=-1, largest=largest, sorted=True).indices
+    assert torch.equal(_extreme_indices(x, k, largest), want)
+    x[..., :10] = 1e12  # invalid targets pushed to the end (as select's penalty does): still the valid ones
+    got = _extreme_indices(x if not largest else -x, k, largest)
+    assert torch.equal(got, (x if not largest else -x).topk(k, dim=-1, largest=largest, sorted=True).indices)
+    assert (got >= 10).all()
 
 
 def test_topk_equals_naive_all_pairs(body):
