@@ -306,7 +306,7 @@ class Retargeter:
         """(T, 22, 6) ``q`` with the arms placed (:func:`meshret.nets.arm_placement.place_arms`)."""
         from .body_sdf import body_sdf
         from .errors import ConfigError
-        from .nets.arm_placement import PlacementOptions, place_arms
+        from .nets.arm_placement import PlacementOptions, every_nth_frame, place_arms
         from .registry import SENSOR_LAYOUTS
         from .sensors import pose_sensors
         from .sensors.samples import stack_samples
@@ -318,8 +318,9 @@ class Retargeter:
             raise ConfigError(f"place_arms: {exc}") from exc
         layout = self.layout if not isinstance(self.layout, str) else SENSOR_LAYOUTS.build(self.layout)
         src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
-        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(m30.rotations[None]),
-                                 m30.root[None], src["offsets"], CANONICAL_PARENTS)
+        idx = every_nth_frame(m30.num_frames, opts.stride)  # the only frames the stage reads of the source
+        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(m30.rotations[idx][None]),
+                                 m30.root[idx][None], src["offsets"], CANONICAL_PARENTS)
         if not opts.push:  # the contact transfer alone reads the sensors only (no samples, no distance grid)
             return place_arms(q[None], root[None], src, tgt, posed_src, layout, None, opts)[0]
         smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0)

@@ -342,7 +342,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         src, tgt: character geometry dicts (a :class:`~meshret.bank.CharacterBank` selection): ``sensors``
             (B, S, 4, 3), ``sensor_weights`` (B, S, 22), ``sensor_valid`` (B, S), ``offsets`` (B, 22, 3),
             ``arm_radius`` (B,).
-        posed_src: (B, T, S, 4, 3) the source's posed sensors.
+        posed_src: (B, T, S, 4, 3) the source's posed sensors, or (B, T', S, 4, 3) on the frames
+            ``every_nth_frame(T, opts.stride)`` alone (the only ones read; posing the others is waste).
         layout: the sensor layout (its contact groups and bone names).
         samples: ``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)`` the targets' surface samples, or None
             (no push-out). With ``sdf`` every item of the batch is the same target (a clip's windows);
@@ -377,7 +378,10 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     # frame (and the last) and interpolated, the solve runs on every frame
     idx = every_nth_frame(T, opts.stride)
     strided = len(idx) < T
-    posed_src_s = posed_src[:, idx] if strided else posed_src
+    if posed_src.shape[1] not in (T, len(idx)):
+        raise ValueError(f"place_arms: posed_src has {posed_src.shape[1]} frames; expected {T} (every frame) or "
+                         f"{len(idx)} (every {opts.stride}th)")
+    posed_src_s = posed_src[:, idx] if strided and posed_src.shape[1] == T else posed_src
     root_s = root[:, idx] if strided else root
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
@@ -404,7 +408,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if seg is not None:
             # with a distance grid only the arm samples are read (the body samples are its stand-in)
             n_posed = n_arm if sdf is not None else rows.shape[1]
-            posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS)
+            posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS,
+                                 frames=sdf is None)  # the grid reads positions; the tangent planes need normals
             if sdf is not None:
                 A_R, A_t = skinning_transforms(g_rot[:, idx] if strided else g_rot, g_pos[:, idx] if strided else g_pos,
                                                rest[:, None])

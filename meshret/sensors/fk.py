@@ -24,7 +24,7 @@ def rest_positions_from_offsets(offsets: torch.Tensor, parents) -> torch.Tensor:
 
 
 def pose_sensors(sensors: torch.Tensor, weights: torch.Tensor, rotations: torch.Tensor, root: torch.Tensor,
-                 offsets: torch.Tensor, parents) -> torch.Tensor:
+                 offsets: torch.Tensor, parents, frames: bool = True) -> torch.Tensor:
     """Posed sensors for every frame.
 
     Args:
@@ -35,9 +35,12 @@ def pose_sensors(sensors: torch.Tensor, weights: torch.Tensor, rotations: torch.
         root: (B, T, 3) root joint positions, cm.
         offsets: (N, 3) or (B, N, 3) rest offsets (``offsets[0]`` = rest root position).
         parents: N parent indices.
+        frames: False: the points only (the frame rows are neither skinned nor re-orthonormalised;
+            about half the work, for callers that read positions: the push-out's arm samples).
 
     Returns:
-        (B, T, S, 4, 3) posed sensors (frames orthonormal, rows [n, t, b]).
+        (B, T, S, 4, 3) posed sensors (frames orthonormal, rows [n, t, b]); (B, T, S, 1, 3), the
+        points, with ``frames=False`` (the same values as row 0 of the full result).
     """
     if rotations.ndim != 5:
         raise ValueError(f"pose_sensors: rotations must be (B, T, N, 3, 3), got {tuple(rotations.shape)}")
@@ -62,6 +65,8 @@ def pose_sensors(sensors: torch.Tensor, weights: torch.Tensor, rotations: torch.
     affine = torch.cat([rot.transpose(-1, -2), trans[..., None, :]], dim=-2).flatten(-3, -2)  # (B, T, 4N, 3)
     p = pts @ affine.permute(0, 2, 1, 3).reshape(B, 4 * N, T * 3)  # (B, S, T·3)
     p = p.reshape(B, S, T, 3).transpose(1, 2)
+    if not frames:
+        return p[..., None, :]
     linear = rot.transpose(-1, -2).flatten(-3, -2)  # (B, T, 3N, 3)
     f = vec @ linear.permute(0, 2, 1, 3).reshape(B, 3 * N, T * 3)  # (B, 3S, T·3)
     f = orthonormalize_frames(f.reshape(B, S, 3, T, 3).permute(0, 3, 1, 2, 4))

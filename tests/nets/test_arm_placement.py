@@ -364,3 +364,33 @@ def test_a_strided_placement_is_close_to_the_every_frame_one(tiny_library):
     assert moved > 1.0, moved  # the placement did move a wrist
     assert gap.mean() < 0.05 * moved and gap.max() < 0.25 * moved, (gap.mean(), gap.max(), moved)
 
+
+
+def test_the_source_posed_on_the_strided_frames_alone_gives_the_same_placement(tiny_library):
+    """place_arms reads the source on every stride-th frame only: handing it just those frames gives
+    the same rotations as handing it the whole clip; any other frame count is refused."""
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.nets.arm_placement import every_nth_frame
+    from meshret.sensors import as_layout, pose_sensors
+    from meshret.sensors.samples import stack_samples
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    bank = CharacterBank.from_characters([source, target], "paper")
+    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+    q, root = clip.rotations[None, :40], clip.root[None, :40]
+    opts = PlacementOptions(stride=3, mirror=True, passes=2, arm_samples=64)
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q), root, src["offsets"],
+                         CANONICAL_PARENTS)
+    idx = every_nth_frame(40, 3)
+    smp = stack_samples([target], n_arm=64, n_body=128, seed=0)
+    args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm), opts)
+    whole = place_arms(q, root, src, tgt, posed, *args, sdf=body_sdf(target))
+    strided = place_arms(q, root, src, tgt, posed[:, idx], *args, sdf=body_sdf(target))
+    assert not torch.allclose(whole, q, atol=1e-3), "the placement must move something for this to mean anything"
+    assert torch.equal(whole, strided)
+    with pytest.raises(ValueError, match="posed_src has 20 frames"):
+        place_arms(q, root, src, tgt, posed[:, :20], *args, sdf=body_sdf(target))

@@ -97,3 +97,14 @@ def test_shape_errors():
     with pytest.raises(ValueError, match="rotations"):
         pose_sensors(s.as_tensor(), s.weights, torch.eye(3).expand(22, 3, 3), torch.zeros(3), ch.skeleton.offsets,
                      ch.skeleton.parents)
+
+
+def test_points_only_equal_the_full_result_s_points(body):
+    """``frames=False`` poses the points alone: exactly row 0 of the full result."""
+    ch, s = body
+    sensors, w, off, parents = _args(ch, s)
+    rot, root = _random_pose(2, 5, seed=3)
+    full = pose_sensors(sensors, w, rot, root, off, parents)
+    pts = pose_sensors(sensors, w, rot, root, off, parents, frames=False)
+    assert pts.shape == (2, 5, 288, 1, 3)
+    assert torch.equal(pts[..., 0, :], full[..., 0, :])
