@@ -63,7 +63,8 @@ def tiny_data_root(tmp_path_factory):
     os.environ.setdefault("MESHRET_CACHE", str(tmp_path_factory.mktemp("meshret-cache")))
     from meshret.procedural.build import ProceduralConfig, build_procedural
 
-    build_procedural(ProceduralConfig(n_characters=4, variations=1), root, workers=1, progress=False)
+    # two bodies at a time on the 2-core CI machine (each body is built from its own seed: the same data)
+    build_procedural(ProceduralConfig(n_characters=4, variations=1), root, workers=2, progress=False)
     return root
 
 

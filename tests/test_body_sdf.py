@@ -183,8 +183,9 @@ def test_region_boxes_read_exactly_what_the_full_region_grid_reads(which):
     beyond the grid, so some lie on open (border) sides."""
     from meshret.procedural.bodies import make_character
 
+    # AJ: its grid is built (and cached in memory) by the winding-number test above
     ch = make_character("obese", seed=3) if which == "procedural" else \
-        meshret.load_character(shared_path("mixamo", "characters", "Warrok_W_Kurniawan.npz"))
+        meshret.load_character(shared_path("mixamo", "characters", "AJ.npz"))
     sdf = body_sdf(ch)
     J = len(sdf.joints)
     g = torch.rand(J, 3, 700, 3, generator=torch.Generator().manual_seed(0)) * 2.4 - 1.2

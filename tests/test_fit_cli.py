@@ -40,12 +40,27 @@ def tiny(recipe, run_dir, extra=()):
     return ["fit", f"recipe={recipe}", *data, *model, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
 
 
+@pytest.fixture(scope="module")
+def recipe_fits(tiny_data_root, tmp_path_factory):
+    """Every shipped recipe's tiny ``meshret fit``, each its own process (one thread), two at a time on
+    the 2-core machine: {recipe: (folder, completed process)}; each test below reads its own."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    recipes = [r for r in list_recipes() if r != "mixamo" or (SHARED_DATA / "mixamo").exists()]
+    folders = {r: tmp_path_factory.mktemp(f"fit-{r}") for r in recipes}
+    with ThreadPoolExecutor(2) as pool:
+        procs = dict(zip(recipes, pool.map(
+            lambda r: run_cli(tiny(r, folders[r] / "runs"), tiny_data_root, folders[r], check=False), recipes)))
+    return {r: (folders[r], procs[r]) for r in recipes}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("recipe", list_recipes())
-def test_every_recipe_trains_through_the_cli(recipe, tiny_data_root, tmp_path):
+def test_every_recipe_trains_through_the_cli(recipe, recipe_fits):
     if recipe == "mixamo" and not (SHARED_DATA / "mixamo").exists():
         pytest.skip("needs ../shared/data/mixamo")
-    proc = run_cli(tiny(recipe, tmp_path / "runs"), tiny_data_root, tmp_path)
+    tmp_path, proc = recipe_fits[recipe]
+    assert proc.returncode == 0, f"meshret fit recipe={recipe} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     assert "field:" in proc.stdout  # the resolved recipe is printed
     runs = list((tmp_path / "runs").iterdir())
     assert len(runs) == 1
