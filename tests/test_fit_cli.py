@@ -81,7 +81,13 @@ def test_typo_in_recipe_key_fails_with_near_miss(tiny_data_root, tmp_path):
 
 @pytest.mark.slow
 def test_init_weights_starts_a_new_run_from_earlier_weights(tiny_data_root, tmp_path):
-    first = run_cli(tiny("quickstart", tmp_path / "a"), tiny_data_root, tmp_path)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:  # the first run and the refused one are independent: side by side
+        later_bad = pool.submit(run_cli, tiny("quickstart", tmp_path / "d", ["init_weights=pretrained"]),
+                                tiny_data_root, tmp_path, check=False)  # the bundled light network does not fit quickstart's
+        first = run_cli(tiny("quickstart", tmp_path / "a"), tiny_data_root, tmp_path)
+        bad = later_bad.result()
     assert first.returncode == 0
     ckpt = next((tmp_path / "a").iterdir()) / "checkpoints" / "last.ckpt"
     # learning rates 0: the second run's weights are exactly the ones it started from (had it ignored
@@ -92,7 +98,5 @@ def test_init_weights_starts_a_new_run_from_earlier_weights(tiny_data_root, tmp_
     a = torch.load(ckpt, weights_only=True)["state_dict"]
     b = torch.load(second, weights_only=True)["state_dict"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    bad = run_cli(tiny("quickstart", tmp_path / "d", ["init_weights=pretrained"]), tiny_data_root, tmp_path,
-                  check=False)  # the bundled light network does not fit quickstart's
     assert bad.returncode == 2 and "init_weights:" in bad.stderr and "does not fit" in bad.stderr
     assert "Traceback" not in bad.stderr and not (tmp_path / "d").exists()

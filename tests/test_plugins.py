@@ -136,7 +136,13 @@ def test_recipe_using_the_plugins_components_trains(plugin_site, tiny_data_root,
 
 
 def test_broken_plugin_warns_and_the_rest_keep_working(broken_site, tiny_data_root, tmp_path):
-    proc = run_meshret(["components"], tmp_path, broken_site)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:  # the fit (independent of the listing) runs beside it
+        later_fit = pool.submit(run_meshret, ["fit", "recipe=quickstart", *tiny_overrides("quickstart"),
+                                              f"run_dir={tmp_path / 'runs'}"], tmp_path, broken_site, tiny_data_root)
+        proc = run_meshret(["components"], tmp_path, broken_site)
+        fit = later_fit.result()
     assert "failed to load and is skipped" in proc.stderr
     for word in ("'broken'", "meshret-broken", "meshret_broken_plugin", "RuntimeError", "boom"):
         assert word in proc.stderr, word
@@ -145,8 +151,6 @@ def test_broken_plugin_warns_and_the_rest_keep_working(broken_site, tiny_data_ro
     failed = proc.stdout.split("plugins failed:", 1)[1]
     assert "broken (meshret-broken 0.2)" in failed and "RuntimeError: boom" in failed
 
-    fit = run_meshret(["fit", "recipe=quickstart", *tiny_overrides("quickstart"), f"run_dir={tmp_path / 'runs'}"],
-                      tmp_path, broken_site, tiny_data_root)
     assert "failed to load and is skipped" in fit.stderr and "meshret-broken" in fit.stderr
     assert "run folder:" in fit.stdout
     (run,) = list((tmp_path / "runs").iterdir())

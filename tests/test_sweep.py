@@ -180,6 +180,12 @@ def test_a_typo_in_a_sweep_override_fails_before_running(tmp_path):
     assert "feild" in proc.stderr and "field" in proc.stderr
 
 
+def test_jobs_below_one_is_refused_in_one_line(tmp_path):
+    proc = run_sweep_cli(["proximal_ratio", "--jobs", "0", "--dry-run"], tmp_path)
+    assert proc.returncode == 2
+    assert "--jobs" in proc.stderr and ">= 1" in proc.stderr and "Traceback" not in proc.stderr
+
+
 # -- slow: the proximal-ratio sweep, for real, on tiny data ----------------------------------------------
 @pytest.mark.slow
 def test_proximal_ratio_sweep_runs_five_offline_runs_in_one_group(tiny_data_root, tmp_path):
@@ -192,9 +198,12 @@ def test_proximal_ratio_sweep_runs_five_offline_runs_in_one_group(tiny_data_root
            "WANDB_CACHE_DIR": str(wandb_home / "cache"), "WANDB_DATA_DIR": str(wandb_home / "data"),
            "WANDB_SILENT": "true"}
     summary = tmp_path / "summary.json"
-    proc = run_sweep_cli(["proximal_ratio", *overrides, "--summary-json", str(summary)],
+    # two points at a time (each process one thread): the same table, runs and metrics as one by one
+    proc = run_sweep_cli(["proximal_ratio", *overrides, "--summary-json", str(summary), "--jobs", "2"],
                          tmp_path, extra_env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert {f"[{name}] " for name in PROXIMAL} <= {line[:line.index("] ") + 2] for line in proc.stdout.splitlines()
+                                                   if line.startswith("[") and "] " in line}
 
     # the summary table: 5 rows, one per recipe, sorted by val/contact_error ascending
     assert "== sweep proximal_ratio: 5 points, val/contact_error (minimize) ==" in proc.stdout

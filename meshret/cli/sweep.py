@@ -2,7 +2,7 @@
 
 The sweep file is in W&B's sweep format (``method: grid|random``, ``metric``, ``parameters`` naming
 recipe keys, ``command: [meshret, fit, ${args_no_hyphens}]``); see :mod:`meshret.sweep`. Every point
-runs as its own process, one after the other, with ``logger.type=wandb +logger.group=<sweep name>
+runs as its own process, one after the other (``--jobs N``: N at a time), with ``logger.type=wandb +logger.group=<sweep name>
 +logger.name=<point name>`` and the ``key=value`` overrides given here appended, offline
 (``WANDB_MODE=offline`` unless set). A summary table sorted by the metric's goal ends the output; a
 failed point shows ``failed (exit N)`` and makes the exit status 1. ``--dry-run`` prints each point's
@@ -25,6 +25,9 @@ def _options(p, default=None) -> None:
     p.add_argument("--no-validate", action="store_true", default=d(False),
                    help="do not load each point's recipe before running (meshret fit commands only)")
     p.add_argument("--summary-json", metavar="PATH", default=d(None), help="also write the summary as JSON to PATH")
+    p.add_argument("--jobs", type=int, default=d(1), metavar="N",
+                   help="run N points at a time (default 1; each point is its own process: give each "
+                        "threads=1 or fewer cores' worth of threads)")
 
 
 def add_arguments(p) -> None:
@@ -47,8 +50,12 @@ def parse_rest(args) -> argparse.Namespace:
         from ..errors import ConfigError
 
         raise ConfigError(f"unknown option {bad[0]} (options: --dry-run, --count N, --seed S, --no-validate, "
-                          "--summary-json PATH)")
+                          "--summary-json PATH, --jobs N)")
     args.overrides = rest
+    if args.jobs < 1:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"--jobs: expected a whole number of points at a time >= 1, got {args.jobs}")
     return args
 
 
@@ -58,5 +65,5 @@ def run(args) -> int:
     args = parse_rest(args)
     sweep = load_sweep(args.sweep)
     results = run_sweep(sweep, extra=args.overrides, count=args.count, seed=args.seed, dry_run=args.dry_run,
-                        validate=not args.no_validate, summary_json=args.summary_json)
+                        validate=not args.no_validate, summary_json=args.summary_json, jobs=args.jobs)
     return 1 if any(r.returncode != 0 for r in results) else 0

@@ -30,8 +30,10 @@ def resolve_executable(cmd: list[str]) -> list[str]:
     return [found, *cmd[1:]] if found else [sys.executable, "-m", "meshret", *cmd[1:]]
 
 
-def run_point(point: Point, env: dict | None = None, cwd=None, echo=True) -> Result:
-    """Run one point as its own process (output streamed through); reads ``<run folder>/metrics.json``."""
+def run_point(point: Point, env: dict | None = None, cwd=None, echo=True, prefix: str = "",
+              started: list | None = None) -> Result:
+    """Run one point as its own process (output streamed through, each line after ``prefix``); reads
+    ``<run folder>/metrics.json``. ``started``: the process is appended to it (to stop it from elsewhere)."""
     cmd = resolve_executable(point.command)
     run_dir = None
     try:
@@ -40,11 +42,13 @@ def run_point(point: Point, env: dict | None = None, cwd=None, echo=True) -> Res
     except OSError as exc:
         print(f"# sweep: cannot start {cmd[0]}: {exc}", flush=True)
         return Result(point, 127)
+    if started is not None:
+        started.append(proc)
     assert proc.stdout is not None
     try:
         for line in proc.stdout:
             if echo:
-                sys.stdout.write(line)
+                sys.stdout.write(prefix + line)
                 sys.stdout.flush()
             m = RUN_FOLDER.match(line)
             if m:
@@ -122,9 +126,39 @@ def summary_table(sweep: Sweep, results: list[Result]) -> str:
     return "\n".join(lines)
 
 
+def _run_points_side_by_side(sweep: Sweep, points: list[Point], env: dict, jobs: int) -> list[Result]:
+    """The points ``jobs`` at a time (each its own process; output lines prefixed ``[name]``), results in
+    point order. Interrupted, every started point is terminated."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    started: list = []
+
+    def one(p: Point) -> Result:
+        print(f"# sweep {sweep.name}: point {p.index + 1}/{len(points)} {p.name}: {shlex.join(p.command)}",
+              flush=True)
+        r = run_point(p, env=env, prefix=f"[{p.name}] ", started=started)
+        if r.returncode != 0:
+            print(f"# sweep {sweep.name}: point {p.name} failed (exit {r.returncode})", flush=True)
+        return r
+
+    pool = ThreadPoolExecutor(jobs)
+    try:
+        futures = [pool.submit(one, p) for p in points]
+        return [f.result() for f in futures]
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in started:
+            if proc.poll() is None:
+                proc.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True)
+
+
 def run_sweep(sweep: Sweep, extra=(), count: int | None = None, seed: int = 0, dry_run: bool = False,
-              validate: bool = True, summary_json: str | None = None) -> list[Result]:
-    """Run (or, with ``dry_run``, print) every point in order; print the summary table; return the results."""
+              validate: bool = True, summary_json: str | None = None, jobs: int = 1) -> list[Result]:
+    """Run (or, with ``dry_run``, print) every point in order, or ``jobs`` of them at a time (a machine
+    with cores to spare: each point is its own process); print the summary table; return the results."""
     points = make_points(sweep, extra=extra, count=count, seed=seed)
     if validate:
         validate_points(points)
@@ -135,7 +169,9 @@ def run_sweep(sweep: Sweep, extra=(), count: int | None = None, seed: int = 0, d
     env = sweep_env()
     _sigterm_exits()
     results = []
-    for p in points:
+    if jobs > 1:
+        results = _run_points_side_by_side(sweep, points, env, jobs)
+    for p in points if jobs <= 1 else ():
         print(f"# sweep {sweep.name}: point {p.index + 1}/{len(points)} {p.name}: {shlex.join(p.command)}",
               flush=True)
         r = run_point(p, env=env)
