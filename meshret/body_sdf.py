@@ -90,8 +90,8 @@ class BodySDF:
     def region_boxes(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(lo, hi)``: (J, 3) per piece, the box in grid_sample coordinates (x, y, z in [-1, 1]) outside
         which its region grid reads exactly 0 (the voxels where ``m_j > 0``, widened by two voxels: one is
-        the reach of trilinear interpolation, the other a margin for rounding; a side that touches the grid's border is open, as the border
-        padding repeats it). Computed once per grid."""
+        the reach of trilinear interpolation, the other a margin for rounding; a side that touches the
+        grid's border is open, as the border padding repeats it). Computed once per grid."""
         boxes = getattr(self, "_boxes", None)
         if boxes is None:
             nz = self.region[:, 0] > 0  # (J, d, h, w), index order (z, y, x)

@@ -232,3 +232,30 @@ def test_proximal_ratio_sweep_runs_five_offline_runs_in_one_group(tiny_data_root
     # the Copy row (the source rotations on the target) does not depend on the network or its field:
     # the same validation pairs give the same Copy contact error in all five runs
     assert len(copies) == 1
+
+
+def test_points_side_by_side_give_what_one_by_one_gives(tmp_path, capsys):
+    """Each point a tiny process that writes its own run folder and metric (the later points finish
+    first): two at a time, the results come back in point order with the same return codes and metrics
+    as one by one, and each point's lines carry its name."""
+    import meshret.sweep.run as sr
+
+    s = sw.Sweep(name="t", path=Path("t.yaml"), method="grid", command=[], program=None, parameters={},
+                 metric="val/x", goal="minimize")
+    code = ("import json, pathlib, sys, time; d = pathlib.Path(sys.argv[1]); d.mkdir(parents=True); "
+            "time.sleep(float(sys.argv[3])); (d / 'metrics.json').write_text(json.dumps({'val/x': float(sys.argv[2])})); "
+            "print('run folder:', d); sys.exit(int(sys.argv[2]) % 2)")
+
+    def points(folder):
+        return [sw.Point(i, {}, f"p{i}", [sys.executable, "-c", code, str(folder / f"p{i}"), str(i), str(0.3 - 0.1 * i)])
+                for i in range(3)]
+
+    one = [sr._run_announced(s, p, 3, dict(os.environ)) for p in points(tmp_path / "one")]
+    two = sr._run_points_side_by_side(s, points(tmp_path / "two"), dict(os.environ), 2)
+    out = capsys.readouterr().out
+    assert [r.point.name for r in two] == ["p0", "p1", "p2"]
+    assert [r.returncode for r in one] == [r.returncode for r in two] == [0, 1, 0]
+    assert [r.metrics for r in one] == [r.metrics for r in two] == [{"val/x": float(i)} for i in range(3)]
+    assert [Path(r.run_dir).name for r in two] == ["p0", "p1", "p2"]
+    assert all(f"[p{i}] run folder:" in out for i in range(3))
+    assert "point p1 failed (exit 1)" in out

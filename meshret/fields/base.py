@@ -48,8 +48,9 @@ SEMANTIC_COLUMNS = ("b_i", "b_j", "l_i", "l_j", "phi_i", "phi_j")
 def _extreme_indices(x: torch.Tensor, k: int, largest: bool) -> torch.Tensor:
     """(..., N) -> (..., k) indices of the ``k`` smallest (or largest) entries along the last axis, in
     order (as ``topk(sorted=True)``). For the few slots a field keeps per part (the shipped recipes: 3
-    near, 1 far) ``k`` arg-min passes are 1.5-4x faster on CPU than ``topk`` over the (B, T, K, N)
-    distances, which was the largest single operation of the bundled network's inference."""
+    near, 1 far) ``k`` arg-min passes are faster on CPU than ``topk`` over the (B, T, K, N) distances
+    (1.3-1.7x measured on a 2-vCPU EPYC; topk was the largest single operation of the bundled
+    network's inference)."""
     if k > 4:
         return x.topk(k, dim=-1, largest=largest, sorted=True).indices
     pick = torch.argmax if largest else torch.argmin

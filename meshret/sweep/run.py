@@ -126,24 +126,24 @@ def summary_table(sweep: Sweep, results: list[Result]) -> str:
     return "\n".join(lines)
 
 
+def _run_announced(sweep: Sweep, p: Point, n_points: int, env: dict, prefix: str = "", started=None) -> Result:
+    """One point with its start line before and, if it fails, its failure line after (:func:`run_point`)."""
+    print(f"# sweep {sweep.name}: point {p.index + 1}/{n_points} {p.name}: {shlex.join(p.command)}", flush=True)
+    r = run_point(p, env=env, prefix=prefix, started=started)
+    if r.returncode != 0:
+        print(f"# sweep {sweep.name}: point {p.name} failed (exit {r.returncode})", flush=True)
+    return r
+
+
 def _run_points_side_by_side(sweep: Sweep, points: list[Point], env: dict, jobs: int) -> list[Result]:
     """The points ``jobs`` at a time (each its own process; output lines prefixed ``[name]``), results in
     point order. Interrupted, every started point is terminated."""
     from concurrent.futures import ThreadPoolExecutor
 
     started: list = []
-
-    def one(p: Point) -> Result:
-        print(f"# sweep {sweep.name}: point {p.index + 1}/{len(points)} {p.name}: {shlex.join(p.command)}",
-              flush=True)
-        r = run_point(p, env=env, prefix=f"[{p.name}] ", started=started)
-        if r.returncode != 0:
-            print(f"# sweep {sweep.name}: point {p.name} failed (exit {r.returncode})", flush=True)
-        return r
-
     pool = ThreadPoolExecutor(jobs)
     try:
-        futures = [pool.submit(one, p) for p in points]
+        futures = [pool.submit(_run_announced, sweep, p, len(points), env, f"[{p.name}] ", started) for p in points]
         return [f.result() for f in futures]
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
@@ -168,16 +168,10 @@ def run_sweep(sweep: Sweep, extra=(), count: int | None = None, seed: int = 0, d
         return []
     env = sweep_env()
     _sigterm_exits()
-    results = []
     if jobs > 1:
         results = _run_points_side_by_side(sweep, points, env, jobs)
-    for p in points if jobs <= 1 else ():
-        print(f"# sweep {sweep.name}: point {p.index + 1}/{len(points)} {p.name}: {shlex.join(p.command)}",
-              flush=True)
-        r = run_point(p, env=env)
-        if r.returncode != 0:
-            print(f"# sweep {sweep.name}: point {p.name} failed (exit {r.returncode})", flush=True)
-        results.append(r)
+    else:
+        results = [_run_announced(sweep, p, len(points), env) for p in points]
     print()
     print(summary_table(sweep, results), flush=True)
     if summary_json:
