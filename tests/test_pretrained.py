@@ -154,3 +154,16 @@ def test_the_bundled_network_runs_its_output_stage_unless_told_not_to(tmp_path, 
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "sheet.png").stat().st_size > 0
+
+
+def test_bundled_output_stage_is_the_recipe_files():
+    """The stage Retargeter.pretrained() runs (the checkpoint's recipe) is the one recipes/pretrained.yaml
+    ships, option for option, and every option is a PlacementOptions field."""
+    from dataclasses import fields
+
+    from meshret.config import load_recipe, to_plain
+    from meshret.nets.arm_placement import PlacementOptions
+
+    bundled = torch.load(PRETRAINED_WEIGHTS, weights_only=True)["meshret"]["recipe"]["model"]["output_placement"]
+    assert bundled == to_plain(load_recipe("pretrained"))["model"]["output_placement"]
+    assert set(bundled) <= {f.name for f in fields(PlacementOptions)}

@@ -32,8 +32,14 @@ Per frame and side (left, right), on the target posed with the incoming rotation
    ones, and the hand keeps its global orientation. Clavicles, spine, head and legs are untouched: the
    torso's orientation is the incoming one exactly.
 
+A hand's push-out can stop where one of the source's contact pairs would drift more than
+``contact_slack`` arm radii farther apart than on the source (:func:`push_limit`).
+
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
-jitter, and the stage runs ``passes`` times (each pass re-poses what it moved). Being low-passed, they
+jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
+thigh for three frames, a fifth), so each frame first takes the strongest contact within
+``contact_hold`` frames (:func:`hold_peaks`) and the low-pass ramps the hand in and out around it.
+The stage runs ``passes`` times (each pass re-poses what it moved). Being low-passed, the displacements
 can be computed on every ``stride``-th frame only and interpolated (the solve still runs on every
 frame): stride 3 is about 3× faster with wrists within 0.13 cm of the every-frame result on average
 (Angry, Mousey → Goblin_D_Shareyko). Measured on the held-out
@@ -78,6 +84,14 @@ class PlacementOptions:
     stride: int = 1  #: frames: contacts and push-outs are computed on every stride-th frame and interpolated
     arm_samples: int = 256  #: surface samples on the arms the push-out reads (meshret.retarget draws them)
     mirror: bool = False  #: a source hand sunk into its own body is placed as far outside the target's (not on it)
+    #: arm radii, or None (no limit): a wrist's push-out stops where one of the source's contact pairs
+    #: (hand-body sensors nearer than ``contact_reach`` arm radii on the source) would end up this much
+    #: farther apart than on the source (the Contact Error counts exactly that drift)
+    contact_slack: float | None = None
+    #: frames: each frame takes the hand's strongest contact pull within this many frames before the
+    #: low-pass (``sigma``), so a brief touch is reached, not averaged away (0: each frame's own)
+    contact_hold: int = 0
+    contact_reach: float = 2.0  #: arm radii: the source pairs the ``contact_slack`` limit reads
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -184,6 +198,36 @@ def interpolate_frames(y: torch.Tensor, idx: torch.Tensor, T: int) -> torch.Tens
     return y[:, lo] * (1.0 - w) + y[:, hi] * w
 
 
+def hold_peaks(alpha: torch.Tensor, value: torch.Tensor, radius: int):
+    """Each frame takes the strongest contact within ``radius`` frames (the nearest among equals).
+
+    A touch that lasts a few frames would otherwise be averaged away by the temporal low-pass (a hand
+    brushing a thigh for 3 frames keeps a fifth of its pull); held over the window first, the low-pass
+    then ramps the hand in and out around it. (Holding each sensor pair's weight instead, with each
+    frame's own source offsets, fails: the offsets of pairs a few arm radii apart, scaled by the arm
+    radii's ratio, send the hand far off on a character with thick arms.)
+
+    Args:
+        alpha: (B, T, ...) contact strengths in [0, 1]; value: (B, T, ..., C) what goes with them (the
+            displacement already scaled by ``alpha``).
+        radius: frames either side (0: unchanged).
+
+    Returns:
+        ``(alpha, value)`` of the chosen frame, the same shapes.
+    """
+    if radius <= 0 or alpha.shape[1] < 2:
+        return alpha, value
+    T = alpha.shape[1]
+    off = torch.arange(-int(radius), int(radius) + 1)
+    at = torch.arange(T)[:, None] + off[None]  # (T, W) the window's frames
+    src = at.clamp(0, T - 1)
+    extra = [1] * (alpha.ndim - 2)
+    score = alpha[:, src] - 1e-3 * off.abs().to(alpha.dtype).reshape(1, 1, -1, *extra)  # nearer wins a tie
+    score = torch.where(((at >= 0) & (at < T)).reshape(1, T, -1, *extra), score, torch.full_like(score, -1.0))
+    pick = src.reshape(1, T, -1, *extra).expand_as(score).gather(2, score.argmax(2, keepdim=True)).squeeze(2)
+    return alpha.gather(1, pick), value.gather(1, pick[..., None].expand(*pick.shape, value.shape[-1]))
+
+
 def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, reach: float,
                          valid_src=None, valid_tgt=None, normal_margin: float = 0.0, mirror: bool = False):
     """Where each hand should move to hold the source's contacts (step 1 of the module).
@@ -231,6 +275,42 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
     num = torch.zeros(B * T, 3, dtype=w.dtype, device=w.device).index_add(0, frame, wn[:, None] * disp)
     delta = num.reshape(B, T, 3) / wsum.clamp(min=1e-6)[..., None]
     return delta, alpha
+
+
+def push_limit(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, push, slack: float, reach: float,
+               valid_src=None, valid_tgt=None, start=None):
+    """How much of a hand's push-out keeps the source's contacts: the largest ``s`` in [0, 1] such that
+    moving the hand by ``s · push`` leaves every source contact pair at most ``slack`` arm radii farther
+    apart than on the source (a pair already farther than that may not drift farther still).
+
+    Args:
+        posed_src, posed_tgt: (B, T, S, 4, 3) posed sensors on the source and on the target.
+        hands: (K,) hand sensor indices of one side; body: (L,) body sensor indices.
+        radius_src, radius_tgt: (B,) arm radii, cm.
+        push: (B, T, 3) the hand's push-out displacement, cm.
+        slack, reach: arm radii (see :class:`PlacementOptions` ``contact_slack``, ``contact_reach``).
+        valid_src, valid_tgt: (B, S) bool or None.
+        start: (B, T, 3) a displacement the hand already makes (the contact transfer's), cm, or None.
+
+    Returns:
+        (B, T) the share ``s`` of the push to apply (1 where no source pair is within ``reach``).
+    """
+    rs, rt = radius_src.reshape(-1, 1, 1, 1), radius_tgt.reshape(-1, 1, 1, 1)
+    a = torch.cdist(posed_src[:, :, hands, 0], posed_src[:, :, body, 0]) / rs  # (B, T, K, L)
+    pair = (a < reach) & (hands[:, None] != body[None, :])
+    for v in (valid_src, valid_tgt):
+        if v is not None:
+            pair = pair & (v[:, hands, None] & v[:, None, body])[:, None]
+    pk = posed_tgt[:, :, hands, 0] + (0.0 if start is None else start[:, :, None])
+    x = pk[:, :, :, None] - posed_tgt[:, :, None, body, 0]  # (B, T, K, L, 3) hand sensor from body sensor
+    d = push[:, :, None, None]  # (B, T, 1, 1, 3)
+    xx = (x * x).sum(-1)
+    r2 = torch.maximum(((a + slack) * rt) ** 2, xx)  # a pair already too far may keep its distance
+    xd, dd = (x * d).sum(-1), (d * d).sum(-1).clamp(min=1e-12)
+    # |x + s d|^2 = r^2: the positive root (r >= |x|, so it is >= 0)
+    s = (-xd + torch.sqrt((xd * xd - dd * (xx - r2)).clamp(min=1e-12))) / dd
+    s = torch.where(pair, s, torch.ones_like(s))
+    return s.flatten(2).amin(-1).clamp(0.0, 1.0) if s.shape[2] * s.shape[3] else push.new_ones(push.shape[:2])
 
 
 def push_displacement(arm_pts, arm_seg, arm_frac, body_pts, body_nrm, radius_tgt, margin: float, reach: float):
@@ -391,6 +471,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if n_pass == 0:
             alpha = torch.zeros(B, T, 2, dtype=R.dtype)
         contact = torch.zeros(B, T, 2, 3, dtype=R.dtype)
+        posed_tgt = contact_s = None  # the target's sensors on the strided frames, the contact displacement there
         if opts.contact and n_pass < opts.contact_passes:
             posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS)
             per_side = [contact_displacement(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
@@ -404,6 +485,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             alpha = torch.stack([al for _, al in per_side], 2)
             if strided:
                 contact, alpha = interpolate_frames(contact, idx, T), interpolate_frames(alpha, idx, T)
+            alpha, contact = hold_peaks(alpha, contact, opts.contact_hold)
+            contact_s = contact[:, idx] if strided else contact  # where the push-out starts from (contact_slack)
             wrist = wrist + contact
         if seg is not None:
             # with a distance grid only the arm samples are read (the body samples are its stand-in)
@@ -422,6 +505,16 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             r = opts.max_push * tgt["arm_radius"].reshape(-1, 1, 1, 1)
             e_push = e_push * (r / e_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
             w_push = w_push * (r / w_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
+            if opts.contact_slack is not None:  # the wrist's push stops before it loosens a source contact
+                if posed_tgt is None:
+                    posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"],
+                                             CANONICAL_PARENTS, frames=False)
+                share = torch.stack([push_limit(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
+                                                src["arm_radius"], tgt["arm_radius"], w_push[:, :, i],
+                                                opts.contact_slack, opts.contact_reach, src["sensor_valid"],
+                                                tgt["sensor_valid"], None if contact_s is None else contact_s[:, :, i])
+                                     for i, k in enumerate(sides)], 2)
+                w_push = w_push * share[..., None]
             if strided:
                 e_push, w_push = interpolate_frames(e_push, idx, T), interpolate_frames(w_push, idx, T)
             elbow = elbow + e_push

@@ -394,3 +394,101 @@ def test_the_source_posed_on_the_strided_frames_alone_gives_the_same_placement(t
     assert torch.equal(whole, strided)
     with pytest.raises(ValueError, match="posed_src has 20 frames"):
         place_arms(q, root, src, tgt, posed[:, :20], *args, sdf=body_sdf(target))
+
+
+def test_hold_peaks_holds_a_brief_touch_over_its_window_and_leaves_a_long_one_alone():
+    from meshret.nets.arm_placement import hold_peaks
+
+    alpha = torch.zeros(1, 20, 2)
+    alpha[0, 10, 1] = 1.0  # a one-frame touch on the right
+    alpha[0, 3, 0], alpha[0, 5, 0] = 0.5, 0.7  # two weaker ones on the left
+    value = torch.arange(20.0).reshape(1, 20, 1, 1).expand(1, 20, 2, 3) * alpha[..., None]
+    held_alpha, held_value = hold_peaks(alpha, value, 3)
+    expected = torch.zeros(20)
+    expected[7:14] = 1.0
+    assert torch.equal(held_alpha[0, :, 1], expected)
+    assert torch.equal(held_value[0, :, 1, 0], 10.0 * expected)  # the touch's own displacement, not a blend
+    # the stronger touch wins inside its window; frames 0-1 see only the weaker one
+    assert held_alpha[0, :9, 0].tolist() == pytest.approx([0.5, 0.5] + [0.7] * 7)
+    assert held_alpha[0, 9:, 0].abs().max() == 0
+    # a contact held on every frame keeps each frame's own displacement (the nearest frame wins a tie)
+    steady, moving = torch.ones(1, 6), torch.arange(6.0).reshape(1, 6, 1)
+    assert torch.equal(hold_peaks(steady, moving, 2)[1], moving)
+    assert hold_peaks(alpha, value, 0)[1] is value
+
+
+def _pair(hand, body, src_hand, src_body):
+    """Posed (1, 1, 2, 4, 3) sensors: one hand sensor (index 0) and one body sensor (index 1)."""
+    def posed(h, b):
+        p = torch.zeros(1, 1, 2, 4, 3)
+        p[0, 0, 0, 0], p[0, 0, 1, 0] = torch.tensor(h), torch.tensor(b)
+        return p
+    return posed(src_hand, src_body), posed(hand, body)
+
+
+def test_push_limit_stops_the_hand_where_a_source_contact_would_loosen_by_the_slack():
+    from meshret.nets.arm_placement import push_limit
+
+    # source: hand sensor 1 cm from the body sensor, arm radius 2 (a = 0.5); target arm radius 4, so the
+    # pair may be at most (0.5 + 0.25) * 4 = 3 cm apart; it starts 1 cm apart, the push is 10 cm away
+    src, tgt = _pair([0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0])
+    hands, body = torch.tensor([0]), torch.tensor([1])
+    push = torch.tensor([[[0.0, 10.0, 0.0]]])
+    r_src, r_tgt = torch.tensor([2.0]), torch.tensor([4.0])
+    s = push_limit(src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0)
+    assert float(s) == pytest.approx(0.2, abs=1e-5)  # 1 + 0.2 * 10 = 3 cm
+    # sideways: |(x, 1)| = 3 -> x = sqrt(8)
+    side = torch.tensor([[[10.0, 0.0, 0.0]]])
+    assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, side, 0.25, 2.0)) == pytest.approx(
+        8 ** 0.5 / 10, abs=1e-5)
+    # towards the body sensor the pair only gets closer: the whole push
+    assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, -push * 0.1, 0.25, 2.0)) == 1.0
+    # a pair the source does not hold (a = 2.5 radii >= reach 2) does not limit the push
+    far_src, _ = _pair([0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 5.0, 0.0], [0.0, 0.0, 0.0])
+    assert float(push_limit(far_src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0)) == 1.0
+    # a pair already farther apart than allowed may not drift farther, and may come back
+    _, loose = _pair([0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert float(push_limit(src, loose, hands, body, r_src, r_tgt, push, 0.25, 2.0)) == pytest.approx(0.0, abs=1e-6)
+    assert float(push_limit(src, loose, hands, body, r_src, r_tgt, -push * 0.1, 0.25, 2.0)) == 1.0
+    # the contact transfer's displacement is where the push starts from
+    start = torch.tensor([[[0.0, 1.0, 0.0]]])  # now 2 cm apart: 1 cm left
+    assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0, start=start)) == pytest.approx(0.1, abs=1e-5)
+
+
+def test_a_brief_touch_is_reached_when_held_and_averaged_away_when_not(tiny_library):
+    """A hand-on-chest pose held for 3 frames between arms-down frames: the low-pass leaves the plain
+    placement a fraction of the pull on those frames; ``contact_hold`` reaches the contact there."""
+    from meshret.evaluate import MetricGeometry, pose
+    from meshret.metrics import contact_error
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    motion = Motion(clip.root, clip.rotations, clip.fps).resample(30.0)
+    geometry = MetricGeometry("paper")
+    # the clip's frame with the most source contact pairs (hand on chest), and one with none
+    posed = pose(source, motion, geometry, 1000)
+    hands, body = geometry.hand_sensors, geometry.body_sensors
+    near = (torch.cdist(posed.sensors[:, hands], posed.sensors[:, body]) < 2.0 * float(source.arm_radius)).sum((1, 2))
+    touch, rest = int(near.argmax()), int(near.argmin())
+    assert int(near[rest]) == 0 < int(near[touch])
+    order = [rest] * 20 + [touch] * 3 + [rest] * 20
+    brief = Motion(motion.root[order], motion.rotations[order], 30.0)
+    copy = Retargeter.copy()
+    opts = {"push": False, "stride": 1}
+    out = {"plain": copy.retarget(brief, source, target, place_arms=opts),
+           "held": copy.retarget(brief, source, target, place_arms={**opts, "contact_hold": 6})}
+    src_posed = pose(source, brief, geometry, 1000)
+    out["Copy"] = copy.retarget(brief, source, target)
+    errors = {}
+    for name, m in out.items():
+        p = pose(target, m, geometry, 1000)
+        e, n = contact_error(src_posed.sensors, p.sensors, hands, body, src_posed.valid, p.valid,
+                             float(source.arm_radius), float(target.arm_radius))
+        assert n > 0
+        errors[name] = float(e)
+    assert errors["held"] < 0.5 * errors["plain"], errors
+    assert errors["held"] < 0.5 * errors["Copy"], errors
