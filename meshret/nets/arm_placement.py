@@ -88,10 +88,10 @@ class PlacementOptions:
     #: (hand-body sensors nearer than ``contact_reach`` arm radii on the source) would end up this much
     #: farther apart than on the source (the Contact Error counts exactly that drift)
     contact_slack: float | None = None
+    contact_reach: float = 2.0  #: arm radii: the source pairs the ``contact_slack`` limit reads
     #: frames: each frame takes the hand's strongest contact pull within this many frames before the
     #: low-pass (``sigma``), so a brief touch is reached, not averaged away (0: each frame's own)
     contact_hold: int = 0
-    contact_reach: float = 2.0  #: arm radii: the source pairs the ``contact_slack`` limit reads
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
