@@ -42,22 +42,26 @@ def build_net(recipe: dict, field) -> nn.Module:
     return ENCODERS.build(node, path="model")
 
 
-def copy_pose_inputs(field, coords, R_src, root_src, src: dict, tgt: dict, posed_src, selection) -> dict:
+def copy_pose_inputs(field, coords, R_src, root_src, src: dict, tgt: dict, posed_src, selection,
+                     fk_src=None) -> dict:
     """What a network that corrects Copy reads (``reads_copy_pose``): Copy's posed target sensors and
     their field on the source's pairs, both characters' joint positions and the hips' rotation.
 
     ``R_src``: (B, T, 22, 3, 3) the source's local rotations; ``posed_src`` (B, T, S, 4, 3) its posed
-    sensors and ``selection`` the pairs selected on them."""
+    sensors and ``selection`` the pairs selected on them; ``fk_src`` the source's global joint rotations
+    and positions if the caller has them (else computed here)."""
     from .kinematics import forward_kinematics
     from .nets.retargeter import retarget_root
 
     root_copy = retarget_root(root_src, src["hip_height"], tgt["hip_height"])
+    fk_copy = forward_kinematics(R_src, root_copy, tgt["offsets"][:, None], CANONICAL_PARENTS)
     posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_src, root_copy, tgt["offsets"],
-                              CANONICAL_PARENTS)
+                              CANONICAL_PARENTS, global_transforms=fk_copy)
     field_copy = field.compute(posed_copy, selection, tgt["sensor_valid"], src["sensor_valid"], coords,
                                height=tgt["height"])
-    g_src, j_src = forward_kinematics(R_src, root_src, src["offsets"][:, None], CANONICAL_PARENTS)
-    _, j_copy = forward_kinematics(R_src, root_copy, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    g_src, j_src = fk_src if fk_src is not None else \
+        forward_kinematics(R_src, root_src, src["offsets"][:, None], CANONICAL_PARENTS)
+    j_copy = fk_copy[1]
     return {"posed_src": posed_src, "posed_copy": posed_copy, "field_copy": field_copy, "joints_src": j_src,
             "joints_copy": j_copy, "hips_rotation": g_src[:, :, 0], "radius_src": src["arm_radius"],
             "radius_tgt": tgt["arm_radius"]}
@@ -71,14 +75,18 @@ def source_inputs(field, net, coords, parts, q_src, root_src, src: dict, tgt: di
     ``extra`` the Copy pose's inputs for a network that reads them (else ``{}``). Every entry is per
     frame (no frame reads another), so a clip's pieces can be computed once and cut into windows.
     """
+    from .kinematics import forward_kinematics
+
     R_src = rotation_6d_to_matrix(q_src)
-    posed_src = pose_sensors(src["sensors"], src["sensor_weights"], R_src, root_src, src["offsets"], CANONICAL_PARENTS)
+    fk_src = forward_kinematics(R_src, root_src, src["offsets"][:, None], CANONICAL_PARENTS)
+    posed_src = pose_sensors(src["sensors"], src["sensor_weights"], R_src, root_src, src["offsets"], CANONICAL_PARENTS,
+                             global_transforms=fk_src)
     selection = field.select(posed_src, src["sensor_valid"], parts)
     field_src = field.compute(posed_src, selection, src["sensor_valid"], tgt["sensor_valid"], coords,
                               height=src["height"])
     if hasattr(field, "clean_source"):
         field_src = field.clean_source(field_src, posed_src, src["arm_radius"])
-    extra = copy_pose_inputs(field, coords, R_src, root_src, src, tgt, posed_src, selection) \
+    extra = copy_pose_inputs(field, coords, R_src, root_src, src, tgt, posed_src, selection, fk_src) \
         if getattr(net, "reads_copy_pose", False) else {}
     return {"R_src": R_src, "posed_src": posed_src, "selection": selection, "field_src": field_src}, extra
 

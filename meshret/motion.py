@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .errors import InvalidValueError
-from .rotations import matrix_to_6d, matrix_to_quaternion, rotation_6d_to_matrix, slerp_matrices
+from .rotations import matrix_to_6d, matrix_to_quaternion, quaternion_to_matrix, rotation_6d_to_matrix, slerp_quaternions
 from .skeleton import CANONICAL_JOINTS
 
 
@@ -85,8 +85,8 @@ class Motion:
         i1 = (i0 + 1).clamp(max=self.num_frames - 1)
         t = (times - i0).float()
         root = self.root[i0] * (1 - t[:, None]) + self.root[i1] * t[:, None]
-        R = self.matrices()
-        rot = slerp_matrices(R[i0], R[i1], t[:, None].expand(-1, R.shape[1]))
+        Q = self.quaternions()  # once per frame, then indexed (not once per output frame and end)
+        rot = quaternion_to_matrix(slerp_quaternions(Q[i0], Q[i1], t[:, None].expand(-1, Q.shape[1])))
         return Motion(root, rot, fps, list(self.joint_names), self.name, self.source)
 
     def slice(self, start: int, stop: int) -> "Motion":

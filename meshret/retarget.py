@@ -141,6 +141,10 @@ class Retargeter:
     """Windows per forward pass of the transformer on the batched path."""
     segment = 150
     """Frames per piece when the batched path computes the source field of a whole clip (memory only)."""
+    feature_stride: int | None = None
+    """Frames: a network with per-frame latents (the light network) has them computed on every n-th frame
+    and interpolated linearly between (the temporal head still runs on every frame); None: the network's
+    own ``feature_stride`` (its recipe's ``model.feature_stride``, default 1: every frame)."""
 
     @torch.no_grad()
     def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank,
@@ -230,14 +234,21 @@ class Retargeter:
         inputs :func:`meshret.inference.source_inputs` computes (the Copy pose's field among them)."""
         from .inference import source_inputs
 
+        from .nets.arm_placement import every_nth_frame, interpolate_frames
+
         task, net = self.task, self.task.net
+        T = q.shape[0]
+        stride = self.feature_stride if self.feature_stride is not None else getattr(net, "feature_stride", 1)
+        idx = every_nth_frame(T, stride)  # frame-local latents: any subset of frames is computed alike
+        q, root = q[idx], root[idx]
         parts = []
         for a in range(0, q.shape[0], max(1, int(self.segment))):
             qs, rs = q[None, a:a + self.segment], root[None, a:a + self.segment]
             p, extra = source_inputs(task.field, net, task.coords, task.parts, qs, rs, src, tgt)
             parts.append(net.frame_features(qs, p["field_src"], task.coords, src["height"], tgt["height"],
                                             **extra)[0])
-        return torch.cat(parts)
+        h = torch.cat(parts)
+        return h if len(idx) == T else interpolate_frames(h[None], idx, T)[0]
 
     def _clip_field_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
         """(T, d) DMI features of the whole clip (what ``task.retarget`` feeds the DMI encoder, per frame),

@@ -132,7 +132,12 @@ def shortest_arc_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 def slerp_matrices(R0: torch.Tensor, R1: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """Spherical interpolation between rotation matrices; ``t`` broadcasts against the batch shape."""
-    q0, q1 = matrix_to_quaternion(R0), matrix_to_quaternion(R1)
+    return quaternion_to_matrix(slerp_quaternions(matrix_to_quaternion(R0), matrix_to_quaternion(R1), t))
+
+
+def slerp_quaternions(q0: torch.Tensor, q1: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """(..., 4) unit quaternions (x, y, z, w), ``t`` (...) -> (..., 4) the spherical interpolation along the
+    shorter arc (not normalised: :func:`quaternion_to_matrix` normalises)."""
     dot = (q0 * q1).sum(-1, keepdim=True)
     q1 = torch.where(dot < 0, -q1, q1)
     dot = dot.abs().clamp(max=1.0)
@@ -142,7 +147,7 @@ def slerp_matrices(R0: torch.Tensor, R1: torch.Tensor, t: torch.Tensor) -> torch
     small = sin < 1e-6
     w0 = torch.where(small, 1 - t, torch.sin((1 - t) * theta) / torch.where(small, torch.ones_like(sin), sin))
     w1 = torch.where(small, t, torch.sin(t * theta) / torch.where(small, torch.ones_like(sin), sin))
-    return quaternion_to_matrix(w0 * q0 + w1 * q1)
+    return w0 * q0 + w1 * q1
 
 
 # ----------------------------------------------------------------------------------------------

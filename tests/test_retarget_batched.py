@@ -117,3 +117,32 @@ def test_light_network_batched_from_clip_latents_equals_the_windowed_path(pair_b
         torch.testing.assert_close(batched, per_window, atol=1e-5, rtol=1e-5)
         torch.testing.assert_close(r._network(q, root, pair_bank, batched=True),
                                    r._network(q, root, pair_bank, batched=False), atol=1e-5, rtol=1e-5)
+
+
+def test_light_network_latents_on_every_nth_frame_are_interpolated_between(pair_bank):
+    """``model.feature_stride`` (or ``Retargeter.feature_stride``): the per-frame latents are computed on
+    frames 0, n, 2n, ... and the last, exactly as on every frame there, and linear in between."""
+    from meshret.errors import ConfigError
+    from meshret.inference import RetargetNetwork
+
+    small = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "model.widths=[8,8,16]"]
+    torch.manual_seed(5)
+    net = RetargetNetwork(to_plain(load_recipe("pretrained", small + ["+model.feature_stride=3"])))
+    assert net.net.feature_stride == 3
+    r = Retargeter(net, window=8, overlap=3)
+    r.segment = 7
+    q, root = clip(41, seed=6)
+    src, tgt = pair_bank.select(torch.tensor([0])), pair_bank.select(torch.tensor([1]))
+    with torch.no_grad():
+        strided = r._clip_frame_features(q, root, src, tgt)
+        r.feature_stride = 1
+        every = r._clip_frame_features(q, root, src, tgt)
+    assert strided.shape == every.shape == (41, 16)
+    kept = [0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 40]
+    torch.testing.assert_close(strided[kept], every[kept], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(strided[4], every[3] + (every[6] - every[3]) / 3, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(strided[5], every[3] + 2 * (every[6] - every[3]) / 3, atol=1e-5, rtol=1e-5)
+    assert (strided[4] - every[4]).abs().max() > 1e-4  # the frames between are not computed
+    for bad in ("0", "1.5", "true"):
+        with pytest.raises(ConfigError, match="model.feature_stride"):
+            RetargetNetwork(to_plain(load_recipe("pretrained", small + [f"+model.feature_stride={bad}"])))

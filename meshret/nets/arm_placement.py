@@ -466,6 +466,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
         R_s = R[:, idx] if strided else R
+        fk_s = (g_rot[:, idx], g_pos[:, idx]) if strided else (g_rot, g_pos)  # what pose_sensors would recompute
         wrist = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         elbow = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         if n_pass == 0:
@@ -473,7 +474,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         contact = torch.zeros(B, T, 2, 3, dtype=R.dtype)
         posed_tgt = contact_s = None  # the target's sensors on the strided frames, the contact displacement there
         if opts.contact and n_pass < opts.contact_passes:
-            posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS)
+            posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS,
+                                     global_transforms=fk_s)
             per_side = [contact_displacement(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
                                              src["arm_radius"], tgt["arm_radius"], opts.reach,
                                              src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin,
@@ -492,7 +494,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             # with a distance grid only the arm samples are read (the body samples are its stand-in)
             n_posed = n_arm if sdf is not None else rows.shape[1]
             posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS,
-                                 frames=sdf is None)  # the grid reads positions; the tangent planes need normals
+                                 frames=sdf is None,  # the grid reads positions; the tangent planes need normals
+                                 global_transforms=fk_s)
             if sdf is not None:
                 A_R, A_t = skinning_transforms(g_rot[:, idx] if strided else g_rot, g_pos[:, idx] if strided else g_pos,
                                                rest[:, None])
@@ -508,7 +511,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             if opts.contact_slack is not None:  # the wrist's push stops before it loosens a source contact
                 if posed_tgt is None:
                     posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"],
-                                             CANONICAL_PARENTS, frames=False)
+                                             CANONICAL_PARENTS, frames=False, global_transforms=fk_s)
                 share = torch.stack([push_limit(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
                                                 src["arm_radius"], tgt["arm_radius"], w_push[:, :, i],
                                                 opts.contact_slack, opts.contact_reach, src["sensor_valid"],

@@ -164,6 +164,9 @@ class LightRetargeterNet(nn.Module):
         output_placement: :class:`~meshret.nets.arm_placement.PlacementOptions` of the arm placement that
             :class:`meshret.retarget.Retargeter` runs over the whole clip after this network (its output
             stage at inference; it has no weights and is not trained through), or None: none.
+        feature_stride: frames; at inference (:class:`meshret.retarget.Retargeter`) the per-frame latents
+            (:meth:`frame_features`) are computed on every n-th frame and interpolated linearly between
+            them, the temporal head still on every frame (1: every frame; training always reads every frame).
     """
 
     #: the task gives this network the Copy pose's sensors, field and joints (see MeshRetTask.retarget)
@@ -172,9 +175,14 @@ class LightRetargeterNet(nn.Module):
     def __init__(self, d_model: int = 64, layers: int = 2, heads: int = 4, ff: int = 128, dropout: float = 0.0,
                  widths: Sequence[int] = (32, 32, 64), groups: Sequence[str] = ("left_arm", "right_arm"),
                  clamp: float = 4.0, field_dim: int | None = None, pointnet_layers: int | None = None,
-                 chunk_points: int | None = None, output_placement: dict | None = None):
+                 chunk_points: int | None = None, output_placement: dict | None = None, feature_stride: int = 1):
         super().__init__()
         self.output_placement = validated_placement(output_placement, "model.output_placement")
+        if isinstance(feature_stride, bool) or not isinstance(feature_stride, int) or feature_stride < 1:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"model.feature_stride: expected a whole number of frames >= 1, got {feature_stride!r}")
+        self.feature_stride = feature_stride
         self.groups = list(groups)
         self.clamp = float(clamp)
         self.pairs = LightPairEncoder(self.groups, widths, d_model)

@@ -24,7 +24,7 @@ def rest_positions_from_offsets(offsets: torch.Tensor, parents) -> torch.Tensor:
 
 
 def pose_sensors(sensors: torch.Tensor, weights: torch.Tensor, rotations: torch.Tensor, root: torch.Tensor,
-                 offsets: torch.Tensor, parents, frames: bool = True) -> torch.Tensor:
+                 offsets: torch.Tensor, parents, frames: bool = True, global_transforms=None) -> torch.Tensor:
     """Posed sensors for every frame.
 
     Args:
@@ -37,6 +37,8 @@ def pose_sensors(sensors: torch.Tensor, weights: torch.Tensor, rotations: torch.
         parents: N parent indices.
         frames: False: the points only (the frame rows are neither skinned nor re-orthonormalised;
             about half the work, for callers that read positions: the push-out's arm samples).
+        global_transforms: ``forward_kinematics(rotations, root, offsets[:, None], parents)`` when the
+            caller has it already (it needs the joints too), or None: computed here.
 
     Returns:
         (B, T, S, 4, 3) posed sensors (frames orthonormal, rows [n, t, b]); (B, T, S, 1, 3), the
@@ -54,7 +56,8 @@ def pose_sensors(sensors: torch.Tensor, weights: torch.Tensor, rotations: torch.
     sensors, weights = sensors.to(dtype), weights.to(dtype)
     off_b = offsets if offsets.ndim == 3 else offsets.expand(B, *offsets.shape)
     rest = rest_positions_from_offsets(off_b, parents)  # (B, N, 3)
-    grot, gpos = forward_kinematics(rotations, root, off_b[:, None], parents)  # (B, T, N, 3, 3), (B, T, N, 3)
+    grot, gpos = global_transforms if global_transforms is not None else \
+        forward_kinematics(rotations, root, off_b[:, None], parents)  # (B, T, N, 3, 3), (B, T, N, 3)
     rot, trans = skinning_transforms(grot, gpos, rest[:, None])
     pts = expand_points(sensors[:, :, 0], weights)  # (B, S, 4N)
     rows = sensors[:, :, 1:].reshape(B, S * 3, 3)
