@@ -1,7 +1,7 @@
 """Inference speed of a recipe's network, the old windowed path beside the new one, and the encoder's GFLOP/s.
 
     python benchmarks/bench_inference.py [--recipe meshret pretrained] [--threads 1 2] [--repeats 3]
-                                         [--seconds 20] [--json out.json]
+                                         [--seconds 20] [--strides FS:ST ...] [--json out.json]
 
 1. End to end from loaded characters: ``Retargeter(task).retarget(motion, source, target)`` on a
    ``--seconds`` clip (sensor extraction cached: one untimed call first), frames/s = clip frames at
@@ -12,7 +12,8 @@
    is a real Mixamo dance (House Dancing, Mousey -> Warrok_W_Kurniawan, from ../shared/data) or, when
    that folder is absent, a procedural pair and a synthetic clip. A network with an output stage (the
    ``pretrained`` recipe's ``model.output_placement``) is timed with it (``new``, what users run) and
-   without it (``bare``).
+   without it (``bare``). ``--strides FS:ST ...`` adds rows of the new path with the network's per-frame
+   latents on every FS-th frame (``Retargeter.feature_stride``) and the stage on every ST-th frame.
 2. ``--gflops`` (on by default): the paper-size DMI encoder (d_model 256, 6 layers, 288 sensors, L = 20,
    every pair valid) on ``--frames`` frames, FLOPs counted analytically (``DMIEncoder.flops_per_frame``:
    2 per multiply-add of its Linear layers), beside a plain (N × 256) @ (256 × 256) matmul, N = 16,384,
@@ -77,8 +78,8 @@ def make_task(recipe: str):
 
     torch.manual_seed(0)
     task = MeshRetTask(to_plain(load_recipe(recipe, [])))
-    head = getattr(task.net, "transformer", None)
-    if head is not None and hasattr(head, "head"):
+    head = getattr(task.net, "transformer", task.net)  # the paper's network's head, or the light network's
+    if isinstance(getattr(head, "head", None), torch.nn.Linear):
         torch.nn.init.normal_(head.head.weight, std=0.01)
     return task
 
@@ -90,7 +91,17 @@ def set_path(retargeter, old: bool) -> None:
         dmi.fast = not old
 
 
-def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: float, paths: list[str]) -> list[dict]:
+def parse_strides(items) -> list[tuple[int, int | None]]:
+    """``["1:3", "3:4"]`` -> [(1, 3), (3, 4)]: (the network's feature stride, the output stage's stride)."""
+    out = []
+    for item in items or []:
+        fs, _, st = str(item).partition(":")
+        out.append((int(fs), int(st) if st else None))
+    return out
+
+
+def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: float, paths: list[str],
+                    strides=()) -> list[dict]:
     from meshret.retarget import Retargeter
 
     motion, src, tgt, what = load_pair(seconds)
@@ -104,11 +115,16 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
     stage = own() if callable(own) else None
     if stage:
         print(f"  with the network's output stage (arm placement {stage}); 'bare': the network without it", flush=True)
-    runs = [(p, None) for p in paths] + ([("bare", False)] if stage and "new" in paths else [])
+    # (row name, place_arms, feature stride): None = the network's own
+    runs = [(p, None, None) for p in paths] + ([("bare", False, None)] if stage and "new" in paths else [])
+    for fs, st in strides if "new" in paths else ():  # the new path again, side by side with the rows above
+        place = {**stage, "stride": st} if stage and st else None
+        runs.append((f"fs{fs}/st{st or (stage or {}).get('stride', 1)}", place, fs))
     for n in threads:
         torch.set_num_threads(n)
-        for path, place in runs:
+        for path, place, fs in runs:
             set_path(r, path == "old")
+            r.feature_stride = fs
             times, cpu = [], []
             for _ in range(repeats):
                 t0, c0 = time.perf_counter(), time.process_time()
@@ -117,6 +133,7 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
                 times.append(time.perf_counter() - t0)
                 cpu.append(time.process_time() - c0)
             outs[path] = out.rotations
+            r.feature_stride = None
             med, med_cpu = statistics.median(times), statistics.median(cpu)
             rows.append({"recipe": recipe, "threads": n, "path": path, "frames": frames30, "median_s": med,
                          "fps": frames30 / med, "cpu_s": med_cpu, "times_s": [round(x, 2) for x in times],
@@ -130,6 +147,9 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
                   f"{old['cpu_s'] / new['cpu_s']:.2f}x CPU time", flush=True)
     if "old" in outs and "new" in outs:
         print(f"  max |old - new| of the output rotations (6D): {(outs['old'] - outs['new']).abs().max():.2e}")
+    for name in (k for k in outs if k.startswith("fs") and "new" in outs):
+        d = (outs[name] - outs["new"]).abs()
+        print(f"  |{name} - new| of the output rotations (6D): mean {d.mean():.2e}, max {d.max():.2e}")
     set_path(r, False)
     return rows
 
@@ -202,6 +222,9 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=4, help="frames per encoder call of the GFLOP/s measurement")
     ap.add_argument("--no-gflops", action="store_true")
     ap.add_argument("--no-inference", action="store_true")
+    ap.add_argument("--strides", nargs="*", default=[], metavar="FS[:ST]",
+                    help="also time the new path with the network's latents on every FS-th frame "
+                         "(Retargeter.feature_stride) and the output stage on every ST-th (its stride)")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
     from _common import existing_recipes, load_line
@@ -212,7 +235,8 @@ def main(argv=None) -> int:
         out["gflops"] = bench_gflops(a.threads, a.repeats, a.frames)
     if not a.no_inference:
         for recipe in existing_recipes(a.recipe):
-            out["inference"] += bench_inference(recipe, a.threads, a.repeats, a.seconds, a.paths)
+            out["inference"] += bench_inference(recipe, a.threads, a.repeats, a.seconds, a.paths,
+                                                parse_strides(a.strides))
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
     return 0

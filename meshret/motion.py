@@ -85,6 +85,8 @@ class Motion:
         i1 = (i0 + 1).clamp(max=self.num_frames - 1)
         t = (times - i0).float()
         root = self.root[i0] * (1 - t[:, None]) + self.root[i1] * t[:, None]
+        if bool((t == 0).all()):  # every output frame is an input frame (60 -> 30 fps): no interpolation
+            return Motion(root, self.rotations[i0], fps, list(self.joint_names), self.name, self.source)
         Q = self.quaternions()  # once per frame, then indexed (not once per output frame and end)
         rot = quaternion_to_matrix(slerp_quaternions(Q[i0], Q[i1], t[:, None].expand(-1, Q.shape[1])))
         return Motion(root, rot, fps, list(self.joint_names), self.name, self.source)

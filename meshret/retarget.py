@@ -144,7 +144,8 @@ class Retargeter:
     feature_stride: int | None = None
     """Frames: a network with per-frame latents (the light network) has them computed on every n-th frame
     and interpolated linearly between (the temporal head still runs on every frame); None: the network's
-    own ``feature_stride`` (its recipe's ``model.feature_stride``, default 1: every frame)."""
+    own ``feature_stride`` (its recipe's ``model.feature_stride``, default 1: every frame). The windowed
+    reference path (``batched = False``) and training read every frame."""
 
     @torch.no_grad()
     def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank,

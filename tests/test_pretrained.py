@@ -164,6 +164,9 @@ def test_bundled_output_stage_is_the_recipe_files():
     from meshret.config import load_recipe, to_plain
     from meshret.nets.arm_placement import PlacementOptions
 
-    bundled = torch.load(PRETRAINED_WEIGHTS, weights_only=True)["meshret"]["recipe"]["model"]["output_placement"]
-    assert bundled == to_plain(load_recipe("pretrained"))["model"]["output_placement"]
+    model = torch.load(PRETRAINED_WEIGHTS, weights_only=True)["meshret"]["recipe"]["model"]
+    shipped = to_plain(load_recipe("pretrained"))["model"]
+    bundled = model["output_placement"]
+    assert bundled == shipped["output_placement"]
     assert set(bundled) <= {f.name for f in fields(PlacementOptions)}
+    assert model.get("feature_stride", 1) == shipped.get("feature_stride", 1)  # the other inference-only setting

@@ -106,6 +106,7 @@ def test_light_network_batched_from_clip_latents_equals_the_windowed_path(pair_b
     torch.nn.init.normal_(net.net.head.weight, std=0.05)  # zero-initialised: would be Copy
     r = Retargeter(net, window=8, overlap=3)
     r.segment, r.window_batch = 7, 3  # pieces and batches that do not line up with the windows
+    r.feature_stride = 1  # the recipe's latents on every 3rd frame: the next test
     q, root = clip(41, seed=4)
     starts = r._windows(41)
     src, tgt = pair_bank.select(torch.tensor([0])), pair_bank.select(torch.tensor([1]))
@@ -127,7 +128,7 @@ def test_light_network_latents_on_every_nth_frame_are_interpolated_between(pair_
 
     small = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "model.widths=[8,8,16]"]
     torch.manual_seed(5)
-    net = RetargetNetwork(to_plain(load_recipe("pretrained", small + ["+model.feature_stride=3"])))
+    net = RetargetNetwork(to_plain(load_recipe("pretrained", small + ["model.feature_stride=3"])))
     assert net.net.feature_stride == 3
     r = Retargeter(net, window=8, overlap=3)
     r.segment = 7
@@ -145,4 +146,4 @@ def test_light_network_latents_on_every_nth_frame_are_interpolated_between(pair_
     assert (strided[4] - every[4]).abs().max() > 1e-4  # the frames between are not computed
     for bad in ("0", "1.5", "true"):
         with pytest.raises(ConfigError, match="model.feature_stride"):
-            RetargetNetwork(to_plain(load_recipe("pretrained", small + [f"+model.feature_stride={bad}"])))
+            RetargetNetwork(to_plain(load_recipe("pretrained", small + [f"model.feature_stride={bad}"])))

@@ -228,22 +228,24 @@ def hold_peaks(alpha: torch.Tensor, value: torch.Tensor, radius: int):
     return alpha.gather(1, pick), value.gather(1, pick[..., None].expand(*pick.shape, value.shape[-1]))
 
 
-def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, reach: float,
-                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0, mirror: bool = False):
-    """Where each hand should move to hold the source's contacts (step 1 of the module).
+@dataclass
+class SourceContacts:
+    """One hand's source pairs within reach, frame by frame (what :func:`contact_displacement` reads of
+    the source; the same in every pass of the stage, so computed once).
 
-    Args:
-        posed_src, posed_tgt: (B, T, S, 4, 3) posed sensors on the source and on the target.
-        hands: (K,) hand sensor indices of one side; body: (L,) body sensor indices.
-        radius_src, radius_tgt: (B,) arm radii, cm. valid_src, valid_tgt: (B, S) bool or None.
-        normal_margin: arm radii, the least normal part of a transferred offset.
-        mirror: a negative normal part (the source's hand inside its own body) is mirrored to the outside,
-            not cut to 0: the pair keeps its distance (the Contact Error's ``a``) without the hand entering
-            the target.
+    ``pair``: (N, 4) the ``(item, frame, k, l)`` of each pair with weight (positions in ``hands`` and
+    ``body``); ``weight`` (N,); ``offset`` (N, 3) the hand sensor from the body sensor in the latter's
+    source tangent frame, cm; ``weight_sum`` and ``alpha`` (B, T): the weights' sum and max per frame."""
 
-    Returns:
-        ``(delta, alpha)``: (B, T, 3) the hand's displacement (cm) and (B, T) its contact strength in [0, 1].
-    """
+    pair: torch.Tensor
+    weight: torch.Tensor
+    offset: torch.Tensor
+    weight_sum: torch.Tensor
+    alpha: torch.Tensor
+
+
+def source_contacts(posed_src, hands, body, radius_src, reach: float, valid_src=None, valid_tgt=None) -> SourceContacts:
+    """The source side of :func:`contact_displacement` (arguments as there)."""
     rs = radius_src.reshape(-1, 1, 1, 1)
     pk, pl = posed_src[:, :, hands, 0], posed_src[:, :, body, 0]  # (B, T, K, 3), (B, T, L, 3)
     a = torch.cdist(pk, pl) / rs  # (B, T, K, L)
@@ -259,22 +261,45 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
     # are computed on those alone, then summed back per frame (the dense (B, T, K, L, 3, 3) product was
     # most of the stage's time)
     b, t, k, l = (w > 0).nonzero(as_tuple=True)
-    wn = w[b, t, k, l]  # (N,)
+    o = torch.einsum("nij,nj->ni", posed_src[b, t, body[l], 1:], pk[b, t, k] - pl[b, t, l])  # source frame
+    alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else w.sum((-1, -2)) * 0
+    return SourceContacts(torch.stack([b, t, k, l], 1), w[b, t, k, l], o, w.sum((-1, -2)), alpha)
+
+
+def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, reach: float,
+                         valid_src=None, valid_tgt=None, normal_margin: float = 0.0, mirror: bool = False,
+                         contacts: SourceContacts | None = None):
+    """Where each hand should move to hold the source's contacts (step 1 of the module).
+
+    Args:
+        posed_src, posed_tgt: (B, T, S, 4, 3) posed sensors on the source and on the target.
+        hands: (K,) hand sensor indices of one side; body: (L,) body sensor indices.
+        radius_src, radius_tgt: (B,) arm radii, cm. valid_src, valid_tgt: (B, S) bool or None.
+        normal_margin: arm radii, the least normal part of a transferred offset.
+        mirror: a negative normal part (the source's hand inside its own body) is mirrored to the outside,
+            not cut to 0: the pair keeps its distance (the Contact Error's ``a``) without the hand entering
+            the target.
+        contacts: :func:`source_contacts` of the same arguments, if the caller has it (``posed_src`` is
+            then not read).
+
+    Returns:
+        ``(delta, alpha)``: (B, T, 3) the hand's displacement (cm) and (B, T) its contact strength in [0, 1].
+    """
+    if contacts is None:
+        contacts = source_contacts(posed_src, hands, body, radius_src, reach, valid_src, valid_tgt)
+    b, t, k, l = contacts.pair.unbind(1)
     bl = body[l]
-    Fa, Fb = posed_src[b, t, bl, 1:], posed_tgt[b, t, bl, 1:]  # (N, 3, 3) rows [n; t; b]
-    o = torch.einsum("nij,nj->ni", Fa, pk[b, t, k] - pl[b, t, l])  # (N, 3) in the source sensor's frame
-    B, T = w.shape[:2]
-    frame = b * T + t
-    wsum = w.sum((-1, -2))
-    alpha = w.flatten(2).amax(-1) if w.shape[2] * w.shape[3] else wsum * 0
+    B, T = contacts.alpha.shape
     scale = (radius_tgt / radius_src)[b][:, None]
+    o = contacts.offset
     o = torch.cat([o[:, :1].abs() if mirror else o[:, :1].clamp(min=0.0), o[:, 1:]], -1) * scale
     if normal_margin:
         o = torch.cat([o[:, :1].clamp(min=normal_margin * radius_tgt[b][:, None]), o[:, 1:]], -1)
-    disp = posed_tgt[b, t, bl, 0] + torch.einsum("nij,ni->nj", Fb, o) - posed_tgt[b, t, hands[k], 0]
-    num = torch.zeros(B * T, 3, dtype=w.dtype, device=w.device).index_add(0, frame, wn[:, None] * disp)
-    delta = num.reshape(B, T, 3) / wsum.clamp(min=1e-6)[..., None]
-    return delta, alpha
+    disp = posed_tgt[b, t, bl, 0] + torch.einsum("nij,ni->nj", posed_tgt[b, t, bl, 1:], o) - posed_tgt[b, t, hands[k], 0]
+    num = torch.zeros(B * T, 3, dtype=disp.dtype, device=disp.device).index_add(0, b * T + t,
+                                                                                contacts.weight[:, None] * disp)
+    delta = num.reshape(B, T, 3) / contacts.weight_sum.clamp(min=1e-6)[..., None]
+    return delta, contacts.alpha
 
 
 def push_limit(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, push, slack: float, reach: float,
@@ -463,6 +488,10 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
                          f"{len(idx)} (every {opts.stride}th)")
     posed_src_s = posed_src[:, idx] if strided and posed_src.shape[1] == T else posed_src
     root_s = root[:, idx] if strided else root
+    src_contacts = None  # the source's side of each hand's contacts: the same in every pass
+    if opts.contact and opts.contact_passes > 0:
+        src_contacts = [source_contacts(posed_src_s, k.to(q.device), body.to(q.device), src["arm_radius"], opts.reach,
+                                        src["sensor_valid"], tgt["sensor_valid"]) for k in sides]
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
         R_s = R[:, idx] if strided else R
@@ -479,8 +508,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             per_side = [contact_displacement(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
                                              src["arm_radius"], tgt["arm_radius"], opts.reach,
                                              src["sensor_valid"], tgt["sensor_valid"], opts.contact_margin,
-                                             opts.mirror)
-                        for k in sides]
+                                             opts.mirror, c)
+                        for k, c in zip(sides, src_contacts)]
             # stacked, not written into slices: the stage is differentiable (meshret.nets.placed trains
             # through it) and autograd refuses tensors changed in place after use
             contact = torch.stack([d * al[..., None] for d, al in per_side], 2)

@@ -39,7 +39,10 @@ model:
    # outside, three passes of push-out from the target's distance grid on every 3rd frame. Chosen on 32
    # seen pairs (2 performers x 4 seen clips x 4 seen characters), README "Its output stage"
    output_placement: {push: true, mirror: true, contact_margin: 0.8, passes: 3, max_push: 0.35, stride: 3,
-                      arm_samples: 128}}
+                      arm_samples: 128},
+   # inference only: the per-frame latents on every 3rd frame, interpolated between (the temporal head on
+   # every frame); on the 32 seen pairs the same scores as every frame, about 1.6x faster end to end
+   feature_stride: 3}
 discriminator: {type: temporal_conv, channels: 16, layers: 1}
 losses:
   rec: {type: rec, weight: 0.5}
