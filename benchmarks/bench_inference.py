@@ -1,7 +1,7 @@
 """Inference speed of a recipe's network, the old windowed path beside the new one, and the encoder's GFLOP/s.
 
     python benchmarks/bench_inference.py [--recipe meshret pretrained] [--threads 1 2] [--repeats 3]
-                                         [--seconds 20] [--strides FS:ST ...] [--json out.json]
+                                         [--seconds 20] [--strides FS:ST ...] [--serial] [--json out.json]
 
 1. End to end from loaded characters: ``Retargeter(task).retarget(motion, source, target)`` on a
    ``--seconds`` clip (sensor extraction cached: one untimed call first), frames/s = clip frames at
@@ -13,14 +13,17 @@
    that folder is absent, a procedural pair and a synthetic clip. A network with an output stage (the
    ``pretrained`` recipe's ``model.output_placement``) is timed with it (``new``, what users run) and
    without it (``bare``). ``--strides FS:ST ...`` adds rows of the new path with the network's per-frame
-   latents on every FS-th frame (``Retargeter.feature_stride``) and the stage on every ST-th frame.
+   latents on every FS-th frame (``Retargeter.feature_stride``) and the stage on every ST-th frame;
+   ``--serial`` each of those rows again with :mod:`meshret.frame_threads` off (the frame ranges that
+   otherwise run side by side on the threads run one after another).
 2. ``--gflops`` (on by default): the paper-size DMI encoder (d_model 256, 6 layers, 288 sensors, L = 20,
    every pair valid) on ``--frames`` frames, FLOPs counted analytically (``DMIEncoder.flops_per_frame``:
    2 per multiply-add of its Linear layers), beside a plain (N × 256) @ (256 × 256) matmul, N = 16,384,
    measured in the same run with the same threads.
 
-Medians over ``--repeats``; threads set with ``torch.set_num_threads`` for each row; OMP_WAIT_POLICY is
-PASSIVE. The load average is printed: on a shared machine the absolute numbers move, the side-by-side
+Medians over ``--repeats``, the rows of one thread count interleaved (repeat 1 of every row, then
+repeat 2, ...: the machine's speed drifts over minutes); threads set with ``torch.set_num_threads``;
+OMP_WAIT_POLICY is PASSIVE. The load average is printed: on a shared machine the absolute numbers move, the side-by-side
 ratios much less.
 """
 
@@ -101,7 +104,8 @@ def parse_strides(items) -> list[tuple[int, int | None]]:
 
 
 def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: float, paths: list[str],
-                    strides=()) -> list[dict]:
+                    strides=(), serial: bool = False) -> list[dict]:
+    from meshret import frame_threads
     from meshret.retarget import Retargeter
 
     motion, src, tgt, what = load_pair(seconds)
@@ -120,27 +124,35 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
     for fs, st in strides if "new" in paths else ():  # the new path again, side by side with the rows above
         place = {**stage, "stride": st} if stage and st else None
         runs.append((f"fs{fs}/st{st or (stage or {}).get('stride', 1)}", place, fs))
+    if serial and "new" in paths:  # the rows again with the frame splits over threads off
+        runs += [(f"{name} serial", place, fs) for name, place, fs in runs if name != "old"]
+    def one_run(path, place, fs):
+        set_path(r, path == "old")
+        r.feature_stride = fs
+        frame_threads.enabled = not path.endswith("serial")
+        t0, c0 = time.perf_counter(), time.process_time()
+        with torch.no_grad():
+            out = r.retarget(motion, src, tgt, place_arms=place)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        r.feature_stride, frame_threads.enabled = None, True
+        return out.rotations, wall, cpu
+
     for n in threads:
         torch.set_num_threads(n)
-        for path, place, fs in runs:
-            set_path(r, path == "old")
-            r.feature_stride = fs
-            times, cpu = [], []
-            for _ in range(repeats):
-                t0, c0 = time.perf_counter(), time.process_time()
-                with torch.no_grad():
-                    out = r.retarget(motion, src, tgt, place_arms=place)
-                times.append(time.perf_counter() - t0)
-                cpu.append(time.process_time() - c0)
-            outs[path] = out.rotations
-            r.feature_stride = None
-            med, med_cpu = statistics.median(times), statistics.median(cpu)
+        times = {run[0]: [] for run in runs}
+        cpu = {run[0]: [] for run in runs}
+        for _ in range(repeats):  # the rows interleaved, so that they see the same machine (its speed drifts)
+            for run in runs:
+                outs[run[0]], wall, c = one_run(*run)
+                times[run[0]].append(wall)
+                cpu[run[0]].append(c)
+        for path, _, _ in runs:
+            med, med_cpu = statistics.median(times[path]), statistics.median(cpu[path])
             rows.append({"recipe": recipe, "threads": n, "path": path, "frames": frames30, "median_s": med,
-                         "fps": frames30 / med, "cpu_s": med_cpu, "times_s": [round(x, 2) for x in times],
+                         "fps": frames30 / med, "cpu_s": med_cpu, "times_s": [round(x, 2) for x in times[path]],
                          "load": round(os.getloadavg()[0], 1)})
             print(f"  {n} thread(s) {path:>4}: median {med:7.2f} s = {frames30 / med:7.1f} frames/s; "
-                  f"CPU {med_cpu:7.2f} s "
-                  f"({', '.join(f'{x:.1f}' for x in times)}; load {os.getloadavg()[0]:.1f})", flush=True)
+                  f"CPU {med_cpu:7.2f} s ({', '.join(f'{x:.2f}' for x in times[path])})", flush=True)
         if len(paths) == 2:
             old, new = (x for x in rows[-len(runs):][:2])
             print(f"  {n} thread(s): new / old speed = {new['fps'] / old['fps']:.2f}x wall, "
@@ -151,6 +163,7 @@ def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: floa
         d = (outs[name] - outs["new"]).abs()
         print(f"  |{name} - new| of the output rotations (6D): mean {d.mean():.2e}, max {d.max():.2e}")
     set_path(r, False)
+    frame_threads.enabled = True
     return rows
 
 
@@ -225,6 +238,8 @@ def main(argv=None) -> int:
     ap.add_argument("--strides", nargs="*", default=[], metavar="FS[:ST]",
                     help="also time the new path with the network's latents on every FS-th frame "
                          "(Retargeter.feature_stride) and the output stage on every ST-th (its stride)")
+    ap.add_argument("--serial", action="store_true",
+                    help="also time each new-path row with meshret.frame_threads off (frame ranges one by one)")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
     from _common import existing_recipes, load_line
@@ -236,7 +251,7 @@ def main(argv=None) -> int:
     if not a.no_inference:
         for recipe in existing_recipes(a.recipe):
             out["inference"] += bench_inference(recipe, a.threads, a.repeats, a.seconds, a.paths,
-                                                parse_strides(a.strides))
+                                                parse_strides(a.strides), a.serial)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
     return 0

@@ -241,14 +241,16 @@ class Retargeter:
         T = q.shape[0]
         stride = self.feature_stride if self.feature_stride is not None else getattr(net, "feature_stride", 1)
         idx = every_nth_frame(T, stride)  # frame-local latents: any subset of frames is computed alike
+        from .frame_threads import map_frame_ranges
+
         q, root = q[idx], root[idx]
-        parts = []
-        for a in range(0, q.shape[0], max(1, int(self.segment))):
-            qs, rs = q[None, a:a + self.segment], root[None, a:a + self.segment]
+
+        def piece(a: int, b: int) -> torch.Tensor:
+            qs, rs = q[None, a:b], root[None, a:b]
             p, extra = source_inputs(task.field, net, task.coords, task.parts, qs, rs, src, tgt)
-            parts.append(net.frame_features(qs, p["field_src"], task.coords, src["height"], tgt["height"],
-                                            **extra)[0])
-        h = torch.cat(parts)
+            return net.frame_features(qs, p["field_src"], task.coords, src["height"], tgt["height"], **extra)[0]
+
+        h = torch.cat(map_frame_ranges(piece, q.shape[0], most=max(1, int(self.segment))))
         return h if len(idx) == T else interpolate_frames(h[None], idx, T)[0]
 
     def _clip_field_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:

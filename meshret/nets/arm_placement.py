@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from ..frame_threads import map_frame_ranges
 from ..kinematics import forward_kinematics
 from ..rotations import matrix_to_6d, rotation_6d_to_matrix, shortest_arc_rotation
 from ..sensors import pose_sensors
@@ -493,7 +494,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         src_contacts = [source_contacts(posed_src_s, k.to(q.device), body.to(q.device), src["arm_radius"], opts.reach,
                                         src["sensor_valid"], tgt["sensor_valid"]) for k in sides]
     for n_pass in range(max(1, int(opts.passes))):
-        g_rot, g_pos = forward_kinematics(R, root, offs, CANONICAL_PARENTS)
+        g_rot, g_pos = (torch.cat(x, 1) for x in zip(*map_frame_ranges(
+            lambda a, b, R=R: forward_kinematics(R[:, a:b], root[:, a:b], offs, CANONICAL_PARENTS), T)))
         R_s = R[:, idx] if strided else R
         fk_s = (g_rot[:, idx], g_pos[:, idx]) if strided else (g_rot, g_pos)  # what pose_sensors would recompute
         wrist = torch.zeros(B, T, 2, 3, dtype=R.dtype)
@@ -520,17 +522,19 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             contact_s = contact[:, idx] if strided else contact  # where the push-out starts from (contact_slack)
             wrist = wrist + contact
         if seg is not None:
-            # with a distance grid only the arm samples are read (the body samples are its stand-in)
-            n_posed = n_arm if sdf is not None else rows.shape[1]
-            posed = pose_sensors(rows[:, :n_posed], weights[:, :n_posed], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS,
-                                 frames=sdf is None,  # the grid reads positions; the tangent planes need normals
-                                 global_transforms=fk_s)
-            if sdf is not None:
-                A_R, A_t = skinning_transforms(g_rot[:, idx] if strided else g_rot, g_pos[:, idx] if strided else g_pos,
-                                               rest[:, None])
-                depth, direction = sdf_pushes(posed[:, :, :n_arm, 0], sdf, A_R, A_t, opts.margin)
-                e_push, w_push = segment_displacements(depth, direction, seg, frac)
-            else:
+            if sdf is not None:  # one clip's target: frame by frame, the frames split over threads
+                def grid_push(a: int, b: int, fk_s=fk_s, R_s=R_s):
+                    fk_ab = (fk_s[0][:, a:b], fk_s[1][:, a:b])
+                    # with a distance grid only the arm samples' positions are read
+                    posed = pose_sensors(rows[:, :n_arm], weights[:, :n_arm], R_s[:, a:b], root_s[:, a:b],
+                                         tgt["offsets"], CANONICAL_PARENTS, frames=False, global_transforms=fk_ab)
+                    A_R, A_t = skinning_transforms(*fk_ab, rest[:, None])
+                    return segment_displacements(*sdf_pushes(posed[:, :, :, 0], sdf, A_R, A_t, opts.margin), seg, frac)
+
+                pieces = map_frame_ranges(grid_push, R_s.shape[1])
+                e_push, w_push = (torch.cat([piece[i] for piece in pieces], 1) for i in (0, 1))
+            else:  # the body samples' tangent planes need their normals
+                posed = pose_sensors(rows, weights, R_s, root_s, tgt["offsets"], CANONICAL_PARENTS, global_transforms=fk_s)
                 e_push, w_push = push_displacement(posed[:, :, :n_arm, 0], seg, frac, posed[:, :, n_arm:, 0],
                                                    posed[:, :, n_arm:, 1], tgt["arm_radius"], opts.margin,
                                                    opts.push_reach)
@@ -555,15 +559,22 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         contact = gaussian_smooth(contact, opts.sigma)
         if n_pass < opts.contact_passes:
             alpha = gaussian_smooth(alpha, opts.sigma)
-        S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
-        W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
-        E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
-        # the upper arm's push turns the whole arm about the shoulder (abduction), the wrist's moves the
-        # hand from there; a held contact keeps its own goal
-        turn = shortest_arc_rotation(F.normalize(E - S, dim=-1), F.normalize(E + elbow - S, dim=-1))
-        E1 = S + (turn @ (E - S)[..., None])[..., 0]
-        W1 = S + (turn @ (W - S)[..., None])[..., 0]
-        a = alpha[..., None]
-        goal = W1 + (1.0 - a) * (wrist - contact) + a * (W + wrist - W1)
-        R = solve_arms(R, g_rot, g_pos, goal, E1)
+        moves = (wrist, elbow, contact, alpha[..., None])
+        R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
+            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves)), T), 1)
     return matrix_to_6d(R)
+
+
+def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha):
+    """One pass's solve on a range of frames (:func:`place_arms`): (B, t, 22, 3, 3) rotations, their global
+    transforms, (B, t, 2, 3) smoothed displacements and (B, t, 2, 1) contact strengths -> new rotations."""
+    S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
+    W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
+    E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
+    # the upper arm's push turns the whole arm about the shoulder (abduction), the wrist's moves the
+    # hand from there; a held contact keeps its own goal
+    turn = shortest_arc_rotation(F.normalize(E - S, dim=-1), F.normalize(E + elbow - S, dim=-1))
+    E1 = S + (turn @ (E - S)[..., None])[..., 0]
+    W1 = S + (turn @ (W - S)[..., None])[..., 0]
+    goal = W1 + (1.0 - alpha) * (wrist - contact) + alpha * (W + wrist - W1)
+    return solve_arms(R, g_rot, g_pos, goal, E1)

@@ -54,8 +54,28 @@ def _sample(vertices: np.ndarray, faces: np.ndarray, weights: np.ndarray, count:
     return rows, w
 
 
+#: recent samples by (character digest, n_arm, n_body, seed): a clip retargeted onto the same target again
+#: (every call of the arm placement draws them) reuses them; the few most recent are kept
+_RECENT: dict[tuple, SurfaceSamples] = {}
+_RECENT_SIZE = 8
+
+
 def surface_samples(character, n_arm: int = 128, n_body: int = 448, seed: int = 0) -> SurfaceSamples:
-    """Samples of ``character`` (its rest mesh, skin weights and part labels)."""
+    """Samples of ``character`` (its rest mesh, skin weights and part labels); the same arguments give the
+    same samples (seeded), so recent ones are reused."""
+    digest = getattr(character, "digest", None)
+    key = (digest(), int(n_arm), int(n_body), int(seed)) if callable(digest) else None
+    if key is not None and key in _RECENT:
+        return _RECENT[key]
+    out = _draw_samples(character, n_arm, n_body, seed)
+    if key is not None:
+        if len(_RECENT) >= _RECENT_SIZE:
+            _RECENT.pop(next(iter(_RECENT)))
+        _RECENT[key] = out
+    return out
+
+
+def _draw_samples(character, n_arm: int, n_body: int, seed: int) -> SurfaceSamples:
     v = character.vertices.double().numpy()
     f = character.faces.long().numpy()
     w = character.weights.double().numpy()
