@@ -183,6 +183,71 @@ class BodySDF:
                                               align_corners=True, padding_mode="border").reshape(T, P)
         return s_j + torch.gather(penalty, 0, j[None])[0]
 
+    def push_depths(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, margin: float):
+        """How far each posed point is inside ``margin`` cm of the body, and the piece that decides it.
+
+        Exactly ``(margin − query(points, A_R, A_t, skip_far=True)).clamp(min=0)``, read in the other
+        order: the distance grid first, for every (piece, point) in the piece's box; a point whose every
+        such distance is at least ``margin`` is ``margin`` or more outside whatever the region grids say
+        (a piece's value is its distance plus a penalty >= 0, and :data:`PENALTY` where it owns nothing),
+        so the region grids are read only for the few points that may be near (on a Mixamo body's arm
+        samples most are not, and the region reads were most of the query's time).
+
+        Args:
+            points: (T, P, 3) posed points (cm); A_R, A_t: (T, 22, 3, 3), (T, 22, 3) skinning transforms.
+            margin: cm, below :data:`PENALTY`.
+
+        Returns:
+            ``(depth, piece)``: (T, P) cm >= 0 and (T, P) long, the index into :attr:`joints` of the piece
+            whose value is the minimum (where ``depth > 0``; -1 elsewhere). No gradient.
+        """
+        if not margin < PENALTY:
+            raise ValueError(f"push_depths: margin {margin} cm must be below the penalty {PENALTY} cm")
+        T, P, _ = points.shape
+        J = len(self.joints)
+        with torch.no_grad():
+            R, t = A_R[:, self.joints], A_t[:, self.joints]
+            local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
+            g = self._normalised(local)  # (J, T, P, 3)
+            lo, hi = self.region_boxes()
+            in_box = ((g >= lo[:, None, None].to(g.dtype)) & (g <= hi[:, None, None].to(g.dtype))).all(-1)
+            s = torch.full((J, T, P), float("inf"), dtype=points.dtype, device=points.device)
+            s[in_box] = torch.nn.functional.grid_sample(self.sdf, g[in_box].reshape(1, 1, 1, -1, 3), align_corners=True,
+                                                        padding_mode="border").reshape(-1)
+            near = (s < margin).any(0)  # (T, P): the only points that can be inside the margin
+            depth = torch.zeros(T, P, dtype=points.dtype, device=points.device)
+            piece = torch.full((T, P), -1, dtype=torch.long, device=points.device)
+            if not bool(near.any()):
+                return depth, piece
+            gn, bn, sn = g[:, near], in_box[:, near], s[:, near]  # (J, N, 3), (J, N), (J, N)
+            m = torch.zeros(bn.shape, dtype=g.dtype, device=g.device)
+            for j in range(J):
+                sel = bn[j]
+                if bool(sel.any()):
+                    m[j][sel] = torch.nn.functional.grid_sample(self.region[j:j + 1], gn[j][sel].reshape(1, 1, 1, -1, 3),
+                                                                align_corners=True, padding_mode="border").reshape(-1)
+            # what query(skip_far=True) adds up: a piece's distance only where it owns some surface
+            value = torch.where(m > 0, sn, torch.zeros_like(sn)) + PENALTY * torch.relu(self.threshold - m) / self.threshold
+            best = value.min(0)
+            d = (margin - best.values).clamp(min=0.0)
+            depth[near] = d
+            piece[near] = torch.where(d > 0, best.indices, torch.full_like(best.indices, -1))
+        return depth, piece
+
+    def piece_gradient(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, piece: torch.Tensor):
+        """(N, 3) gradient of piece ``piece`` (N,)'s distance at posed ``points`` (N, 3), with ``A_R``, ``A_t``
+        (N, 22, 3, 3), (N, 22, 3) each point's frame's transforms: what :meth:`query`'s gradient is where
+        that piece is the minimum (to float rounding), without reading every piece again."""
+        R = A_R[:, self.joints].gather(1, piece[:, None, None, None].expand(-1, 1, 3, 3))  # (N, 1, 3, 3)
+        t = A_t[:, self.joints].gather(1, piece[:, None, None].expand(-1, 1, 3))  # (N, 1, 3)
+        with torch.enable_grad():
+            x = points.detach()[:, None].requires_grad_(True)  # (N, 1, 3)
+            local = torch.einsum("tpba,tpb->tpa", R, x - t)
+            s = torch.nn.functional.grid_sample(self.sdf, self._normalised(local).reshape(1, 1, 1, -1, 3),
+                                                align_corners=True, padding_mode="border")
+            (grad,) = torch.autograd.grad(s.sum(), x)
+        return grad[:, 0]
+
     def inside(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor) -> torch.Tensor:
         """(T, P) bool: the posed points the fast query finds inside the body (no gradient)."""
         with torch.no_grad():

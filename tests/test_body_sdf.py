@@ -197,3 +197,35 @@ def test_region_boxes_read_exactly_what_the_full_region_grid_reads(which):
     inside = ((g >= lo[:, None, None]) & (g <= hi[:, None, None])).all(-1)
     assert inside.float().mean() < 0.8, "the boxes must leave points out for the test to mean anything"
     assert torch.equal(boxed, full)
+
+
+@pytest.mark.parametrize("margin", [0.5, 3.0])
+def test_push_depths_and_piece_gradient_are_the_query_read_in_the_other_order(margin):
+    """``push_depths`` (the distance grid first, the region grids only near the body) gives bit for bit
+    ``(margin - query(skip_far=True)).clamp(min=0)``, and ``piece_gradient`` of the piece it names is the
+    query's own gradient at every point inside the margin (to float rounding); points spread in, on and
+    far off the body."""
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("obese", seed=2)
+    sdf = body_sdf(ch)
+    R, root = _arms_into_the_belly(5)
+    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
+    g = torch.Generator().manual_seed(4)
+    pts = ch.vertices[::5][None] + 8.0 * torch.randn(5, ch.vertices[::5].shape[0], 3, generator=g)
+    depth, piece = sdf.push_depths(pts, A_R, A_t, margin)
+    with torch.no_grad():
+        expected = (margin - sdf.query(pts, A_R, A_t, skip_far=True)).clamp(min=0.0)
+    assert torch.equal(depth, expected)
+    pushed = depth > 0
+    assert 0.05 < pushed.float().mean() < 0.95
+    assert ((piece >= 0) == pushed).all()
+    fi, pi = pushed.nonzero(as_tuple=True)
+    xi = pts[fi, pi][:, None].clone().requires_grad_(True)
+    (reference,) = torch.autograd.grad(sdf.query(xi, A_R[fi], A_t[fi]).sum(), xi)
+    # the same piece and the same arithmetic, but not always bit for bit (2 of ~1,200 rows differ by ~3e-6)
+    torch.testing.assert_close(sdf.piece_gradient(pts[fi, pi], A_R[fi], A_t[fi], piece[fi, pi]), reference[:, 0],
+                               rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="penalty"):
+        sdf.push_depths(pts, A_R, A_t, 200.0)

@@ -371,16 +371,12 @@ def sdf_pushes(arm_pts, sdf, A_R, A_t, margin: float):
     """
     x = arm_pts.detach()[0]
     R, t = A_R[0].detach(), A_t[0].detach()
-    with torch.no_grad():
-        depth = (margin - sdf.query(x, R, t, skip_far=True)).clamp(min=0.0)  # (T, P)
+    depth, piece = sdf.push_depths(x, R, t, margin)  # (T, P): the pushed samples and the piece pushing each
     direction = torch.zeros_like(x)
     fi, pi = (depth > 0).nonzero(as_tuple=True)  # the field's gradient is needed where a sample pushes only
     if len(fi):
-        with torch.enable_grad():
-            xi = x[fi, pi][:, None].requires_grad_(True)  # (N, 1, 3): one point per "frame"
-            s = sdf.query(xi, R[fi], t[fi])
-            (g,) = torch.autograd.grad(s.sum(), xi)
-        direction[fi, pi] = F.normalize(g[:, 0], dim=-1)
+        g = sdf.piece_gradient(x[fi, pi], R[fi], t[fi], piece[fi, pi])
+        direction[fi, pi] = F.normalize(g, dim=-1)
     return depth[None], direction[None]
 
 
