@@ -1,14 +1,15 @@
 """Inference speed of a recipe's network, the old windowed path beside the new one, and the encoder's GFLOP/s.
 
     python benchmarks/bench_inference.py [--recipe meshret pretrained] [--threads 1 2] [--repeats 3]
-                                         [--seconds 20] [--strides FS:ST ...] [--serial] [--json out.json]
+                                         [--seconds 20] [--strides FS:ST ...] [--serial] [--bundled] [--json out.json]
 
 1. End to end from loaded characters: ``Retargeter(task).retarget(motion, source, target)`` on a
    ``--seconds`` clip (sensor extraction cached: one untimed call first), frames/s = clip frames at
    30 fps / seconds. ``old``: the windows one by one through ``task.retarget`` and the DMI encoder's plain
    arithmetic (``Retargeter.batched = False``, ``DMIEncoder.fast = False``: the code as it was);
    ``new``: batched windows, the clip's source features once, the fast encoder. Untrained weights (the
-   residual head randomised so the output is not Copy; speed does not depend on the values). The clip
+   residual head randomised so the output is not Copy; ``--bundled``: the ``pretrained`` recipe with the
+   bundled weights, what users run, as the output stage's work depends on the pose). The clip
    is a real Mixamo dance (House Dancing, Mousey -> Warrok_W_Kurniawan, from ../shared/data) or, when
    that folder is absent, a procedural pair and a synthetic clip. A network with an output stage (the
    ``pretrained`` recipe's ``model.output_placement``) is timed with it (``new``, what users run) and
@@ -104,12 +105,14 @@ def parse_strides(items) -> list[tuple[int, int | None]]:
 
 
 def bench_inference(recipe: str, threads: list[int], repeats: int, seconds: float, paths: list[str],
-                    strides=(), serial: bool = False) -> list[dict]:
+                    strides=(), serial: bool = False, bundled: bool = False) -> list[dict]:
     from meshret import frame_threads
     from meshret.retarget import Retargeter
 
     motion, src, tgt, what = load_pair(seconds)
-    r = Retargeter(make_task(recipe))
+    r = Retargeter.pretrained() if bundled and recipe == "pretrained" else Retargeter(make_task(recipe))
+    if bundled and recipe == "pretrained":
+        what += "; the bundled weights"
     frames30 = motion.resample(30.0).num_frames
     print(f"\n[{recipe}] {what}; {frames30} frames at 30 fps; windows of {r.window}, overlap {r.overlap}", flush=True)
     with torch.no_grad():
@@ -240,6 +243,9 @@ def main(argv=None) -> int:
                          "(Retargeter.feature_stride) and the output stage on every ST-th (its stride)")
     ap.add_argument("--serial", action="store_true",
                     help="also time each new-path row with meshret.frame_threads off (frame ranges one by one)")
+    ap.add_argument("--bundled", action="store_true",
+                    help="time the recipe pretrained with the bundled weights (what users run: the stage's work "
+                         "depends on the pose) instead of untrained ones")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
     from _common import existing_recipes, load_line
@@ -251,7 +257,7 @@ def main(argv=None) -> int:
     if not a.no_inference:
         for recipe in existing_recipes(a.recipe):
             out["inference"] += bench_inference(recipe, a.threads, a.repeats, a.seconds, a.paths,
-                                                parse_strides(a.strides), a.serial)
+                                                parse_strides(a.strides), a.serial, a.bundled)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
     return 0

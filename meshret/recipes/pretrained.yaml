@@ -8,8 +8,9 @@ description: >-
   does in minutes. Real characters and clips from ../shared/data (Mixamo, Bandai as unpaired sources)
   with the procedural bodies; Mutant and Goblin_D_Shareyko and three Mixamo clips held out.
   At inference the arm placement runs after it (model.output_placement; --no-place-arms leaves it out):
-  held-out penetration 0.64x Copy and contact error 0.90x pooled over the 12 pairs, 2 of 12 pass issue
-  14's whole bar; the network alone 0.96x and 1.15x.
+  held-out penetration 0.63x Copy and contact error 0.91x pooled over the 12 pairs, 2 of 12 pass issue
+  14's whole bar; the network alone 0.96x and 1.16x. At inference the latents are computed on every 3rd
+  frame (model.feature_stride) and interpolated: the same scores on the seen pairs, about 1.7x faster.
 seed: 0
 data:
   dataset:
@@ -41,7 +42,7 @@ model:
    output_placement: {push: true, mirror: true, contact_margin: 0.8, passes: 3, max_push: 0.35, stride: 3,
                       arm_samples: 128},
    # inference only: the per-frame latents on every 3rd frame, interpolated between (the temporal head on
-   # every frame); on the 32 seen pairs the same scores as every frame, about 1.6x faster end to end
+   # every frame); on the 32 seen pairs the same scores as every frame, about 1.7x faster end to end
    feature_stride: 3}
 discriminator: {type: temporal_conv, channels: 16, layers: 1}
 losses:
