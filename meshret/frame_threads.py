@@ -64,10 +64,12 @@ def map_frame_ranges(fn: Callable[[int, int], R], total: int, threads: int | Non
         return [fn(a, b) for a, b in frame_ranges(total, 1, most)]
     ranges = frame_ranges(total, threads, most)
     before = torch.get_num_threads()
+    inference = torch.is_inference_mode_enabled()  # Lightning's validation: its tensors need the same mode
 
     def one(ab):
         torch.set_num_threads(1)  # this worker's own ops: one intra-op thread (the split is the parallelism)
-        with torch.no_grad():  # grad mode is per thread; the caller's is off (checked above)
+        # grad mode is per thread: the caller's is off (checked above), and so is the worker's
+        with torch.inference_mode() if inference else torch.no_grad():
             return fn(*ab)
 
     try:

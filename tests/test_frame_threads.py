@@ -42,6 +42,20 @@ def test_split_equals_one_call_and_restores_the_thread_count():
     torch.testing.assert_close(torch.cat([p for p, _ in pieces]), torch.tanh(x @ w).cumsum(1), rtol=0, atol=0)
 
 
+def test_split_under_inference_mode_keeps_it_in_the_workers():
+    """Lightning validates under ``torch.inference_mode``: the workers run in it too, so in-place work on
+    the caller's (inference) tensors is allowed there as it is in the caller."""
+    with torch.inference_mode():
+        x = torch.zeros(64, 3)
+
+        def work(a, b):
+            x[a:b] += 1.0  # an in-place update of an inference tensor: an error outside inference mode
+            return torch.is_inference_mode_enabled()
+
+        assert map_frame_ranges(work, 64, threads=2, least=8) == [True, True]
+    assert (x == 1.0).all()
+
+
 def test_no_split_with_gradients_or_when_off_or_small():
     calls = []
 
