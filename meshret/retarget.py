@@ -231,18 +231,18 @@ class Retargeter:
         return torch.cat(outs)
 
     def _clip_frame_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
-        """(T, d) ``net.frame_features`` of the whole clip, in pieces of :attr:`segment` frames, from the
-        inputs :func:`meshret.inference.source_inputs` computes (the Copy pose's field among them)."""
+        """(T, d) ``net.frame_features`` of the whole clip, in pieces of :attr:`segment` frames (side by side
+        on threads, :mod:`meshret.frame_threads`), on every :attr:`feature_stride`-th frame and interpolated
+        between, from the inputs :func:`meshret.inference.source_inputs` computes (the Copy pose's field
+        among them)."""
+        from .frame_threads import map_frame_ranges
         from .inference import source_inputs
-
         from .nets.arm_placement import every_nth_frame, interpolate_frames
 
         task, net = self.task, self.task.net
         T = q.shape[0]
         stride = self.feature_stride if self.feature_stride is not None else getattr(net, "feature_stride", 1)
         idx = every_nth_frame(T, stride)  # frame-local latents: any subset of frames is computed alike
-        from .frame_threads import map_frame_ranges
-
         q, root = q[idx], root[idx]
 
         def piece(a: int, b: int) -> torch.Tensor:

@@ -26,6 +26,8 @@ Costs (``S = 288`` sensors, the recipe ``pretrained``: two arm groups of ``K = 4
 slots (L = 4 per target part), widths 16/32/64, ``d_model`` 64, 2 layers, 30-frame windows), counted with
 ``torch.utils.flop_counter`` on one window: 2.2 MFLOP per frame in the network's matmuls and 1.0 MFLOP
 in the sensor FK of both characters, against ≈ 2 GFLOP per frame for the paper-size ``dmi_pointnet``.
+At inference the bundled recipe computes the per-frame latents on every 3rd frame only and interpolates
+them (``feature_stride``), a third of that.
 
 Shapes: see :meth:`LightRetargeterNet.forward`. Units: cm in, dimensionless features inside.
 """
