@@ -115,13 +115,19 @@ class BodySDF:
             boxes = self._boxes = (lo, hi)
         return boxes
 
+    def _in_boxes(self, g: torch.Tensor) -> torch.Tensor:
+        """(J, ..., 3) grid_sample coordinates of each piece's local points -> (J, ...) bool: inside the
+        piece's :meth:`region_boxes` box."""
+        lo, hi = self.region_boxes()
+        shape = (g.shape[0],) + (1,) * (g.ndim - 2) + (3,)
+        return ((g >= lo.reshape(shape).to(g.dtype)) & (g <= hi.reshape(shape).to(g.dtype))).all(-1)
+
     def _regions_in_boxes(self, g: torch.Tensor) -> torch.Tensor:
-        """(J, T, P, 3) grid_sample coordinates of each piece's local points -> (J, T, P) ``m_j``, read
+        """(J, ..., 3) grid_sample coordinates of each piece's local points -> (J, ...) ``m_j``, read
         only inside each piece's :meth:`region_boxes` (0 outside, exactly what the grid gives there). On
         a Mixamo body's arm samples about a fifth of the (piece, point) pairs lie in a box, and reading
         the region grids was the largest part of the push-out's time."""
-        lo, hi = self.region_boxes()
-        inside = ((g >= lo[:, None, None].to(g.dtype)) & (g <= hi[:, None, None].to(g.dtype))).all(-1)
+        inside = self._in_boxes(g)
         m = torch.zeros(g.shape[:-1], dtype=g.dtype, device=g.device)
         for j in range(g.shape[0]):
             sel = inside[j]
@@ -209,8 +215,7 @@ class BodySDF:
             R, t = A_R[:, self.joints], A_t[:, self.joints]
             local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
             g = self._normalised(local)  # (J, T, P, 3)
-            lo, hi = self.region_boxes()
-            in_box = ((g >= lo[:, None, None].to(g.dtype)) & (g <= hi[:, None, None].to(g.dtype))).all(-1)
+            in_box = self._in_boxes(g)
             s = torch.full((J, T, P), float("inf"), dtype=points.dtype, device=points.device)
             s[in_box] = torch.nn.functional.grid_sample(self.sdf, g[in_box].reshape(1, 1, 1, -1, 3), align_corners=True,
                                                         padding_mode="border").reshape(-1)
@@ -219,13 +224,8 @@ class BodySDF:
             piece = torch.full((T, P), -1, dtype=torch.long, device=points.device)
             if not bool(near.any()):
                 return depth, piece
-            gn, bn, sn = g[:, near], in_box[:, near], s[:, near]  # (J, N, 3), (J, N), (J, N)
-            m = torch.zeros(bn.shape, dtype=g.dtype, device=g.device)
-            for j in range(J):
-                sel = bn[j]
-                if bool(sel.any()):
-                    m[j][sel] = torch.nn.functional.grid_sample(self.region[j:j + 1], gn[j][sel].reshape(1, 1, 1, -1, 3),
-                                                                align_corners=True, padding_mode="border").reshape(-1)
+            sn = s[:, near]  # (J, N)
+            m = self._regions_in_boxes(g[:, near])  # (J, N): read inside each piece's box only
             # what query(skip_far=True) adds up: a piece's distance only where it owns some surface
             value = torch.where(m > 0, sn, torch.zeros_like(sn)) + PENALTY * torch.relu(self.threshold - m) / self.threshold
             best = value.min(0)

@@ -151,20 +151,27 @@ def test_query_gradient_through_the_winning_piece_equals_the_min_over_all_pieces
     assert (fast < 0).any() and (fast > 0).any()
 
 
+def _points_around_an_obese_body(seed: int):
+    """(the body's grid, (5, V, 3) points scattered 8 cm around every 5th rest vertex, A_R, A_t): a
+    procedural obese body with its arms swung into the belly over 5 frames."""
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("obese", seed=2)
+    R, root = _arms_into_the_belly(5)
+    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
+    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
+    g = torch.Generator().manual_seed(seed)
+    pts = ch.vertices[::5][None] + 8.0 * torch.randn(5, ch.vertices[::5].shape[0], 3, generator=g)
+    return body_sdf(ch), pts, A_R, A_t
+
+
 def test_skipping_far_pieces_changes_nothing_near_the_body():
     """``skip_far`` samples the distance grid only where a piece owns surface: wherever the full query
     reads less than half the penalty (every point the push-out could move), the values and gradients are
     the same; elsewhere both read far outside."""
     from meshret.body_sdf import PENALTY
-    from meshret.procedural.bodies import make_character
 
-    ch = make_character("obese", seed=2)
-    sdf = body_sdf(ch)
-    R, root = _arms_into_the_belly(5)
-    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
-    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
-    g = torch.Generator().manual_seed(1)
-    pts = ch.vertices[::5][None] + 8.0 * torch.randn(5, ch.vertices[::5].shape[0], 3, generator=g)
+    sdf, pts, A_R, A_t = _points_around_an_obese_body(seed=1)
     pts.requires_grad_(True)
     full, skip = sdf.query(pts, A_R, A_t), sdf.query(pts, A_R, A_t, skip_far=True)
     near = full < PENALTY / 2
@@ -205,15 +212,7 @@ def test_push_depths_and_piece_gradient_are_the_query_read_in_the_other_order(ma
     ``(margin - query(skip_far=True)).clamp(min=0)``, and ``piece_gradient`` of the piece it names is the
     query's own gradient at every point inside the margin (to float rounding); points spread in, on and
     far off the body."""
-    from meshret.procedural.bodies import make_character
-
-    ch = make_character("obese", seed=2)
-    sdf = body_sdf(ch)
-    R, root = _arms_into_the_belly(5)
-    g_rot, g_pos = forward_kinematics(R, root, ch.skeleton.offsets, CANONICAL_PARENTS)
-    A_R, A_t = skinning_transforms(g_rot, g_pos, ch.rest_joints)
-    g = torch.Generator().manual_seed(4)
-    pts = ch.vertices[::5][None] + 8.0 * torch.randn(5, ch.vertices[::5].shape[0], 3, generator=g)
+    sdf, pts, A_R, A_t = _points_around_an_obese_body(seed=4)
     depth, piece = sdf.push_depths(pts, A_R, A_t, margin)
     with torch.no_grad():
         expected = (margin - sdf.query(pts, A_R, A_t, skip_far=True)).clamp(min=0.0)
