@@ -336,10 +336,11 @@ class Retargeter:
         posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(m30.rotations[idx][None]),
                                  m30.root[idx][None], src["offsets"], CANONICAL_PARENTS)
         if not opts.push:  # the contact transfer alone reads the sensors only (no samples, no distance grid)
-            return place_arms(q[None], root[None], src, tgt, posed_src, layout, None, opts)[0]
+            return place_arms(q[None], root[None], src, tgt, posed_src, layout, None, opts,
+                              q_copy=m30.rotations[None])[0]
         smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0)
         return place_arms(q[None], root[None], src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm),
-                          opts, sdf=body_sdf(target))[0]
+                          opts, sdf=body_sdf(target), q_copy=m30.rotations[None])[0]
 
 
 def write_motion(path, motion: Motion, character) -> Path:

@@ -93,6 +93,11 @@ class PlacementOptions:
     #: frames: each frame takes the hand's strongest contact pull within this many frames before the
     #: low-pass (``sigma``), so a brief touch is reached, not averaged away (0: each frame's own)
     contact_hold: int = 0
+    #: share in [0, 1] of the incoming arms' change from Copy undone where the source's hand is near its
+    #: body (the source's contact strength α of step 1, low-passed): an incoming pose that is Copy plus a
+    #: network's residual keeps the residual away from contacts, and near them the hands are placed from
+    #: Copy's arms (needs ``q_copy``; 0: the incoming pose as it is)
+    copy_near_contacts: float = 0.0
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -435,8 +440,20 @@ def hand_sensor_sides(coords: torch.Tensor, bones, hands: torch.Tensor) -> list[
             for side in SIDES]
 
 
+def arms_toward_copy(q, q_copy, share):
+    """(B, T, 22, 6) rotations with each side's arm joints (shoulder, upper arm, forearm, hand) moved back
+    towards Copy's ``q_copy`` (B, T, 22, 6) by ``share`` (B, T, 2) per side (0: ``q``, 1: ``q_copy``),
+    linearly in 6D (the 6D-to-matrix map re-orthonormalises); every other joint is ``q``'s. Exact at the
+    ends: a share of 0 gives ``q``, 1 gives ``q_copy`` bit for bit (``torch.lerp``)."""
+    weight = torch.zeros(q.shape[:3] + (1,), dtype=q.dtype, device=q.device)
+    for i, side in enumerate(SIDES):
+        for name in ("Shoulder", "Arm", "ForeArm", "Hand"):
+            weight[:, :, JOINT_INDEX[f"{side}{name}"], 0] = share[:, :, i]
+    return torch.lerp(q, q_copy, weight)
+
+
 def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: PlacementOptions | None = None,
-               sdf=None):
+               sdf=None, q_copy=None):
     """The network's rotations with the arms placed (see the module docstring).
 
     Args:
@@ -453,6 +470,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         opts: :class:`PlacementOptions`.
         sdf: the target's :class:`~meshret.body_sdf.BodySDF` (batch of one), or None: the push-out reads
             the body samples' tangent planes instead.
+        q_copy: (B, T, 22, 6) Copy's rotations (the source's local ones), read by ``copy_near_contacts``.
 
     Returns:
         (B, T, 22, 6) local rotations.
@@ -489,6 +507,10 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if opts.contact and opts.contact_passes > 0:
         src_contacts = [source_contacts(posed_src_s, k.to(q.device), body.to(q.device), src["arm_radius"], opts.reach,
                                         src["sensor_valid"], tgt["sensor_valid"]) for k in sides]
+    if opts.copy_near_contacts and q_copy is not None and src_contacts is not None:
+        near = torch.stack([c.alpha for c in src_contacts], 2)  # (B, T', 2) the source hands' contact strength
+        near = gaussian_smooth(interpolate_frames(near, idx, T) if strided else near, opts.sigma)
+        R = rotation_6d_to_matrix(arms_toward_copy(q, q_copy, float(opts.copy_near_contacts) * near))
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = (torch.cat(x, 1) for x in zip(*map_frame_ranges(
             lambda a, b, R=R: forward_kinematics(R[:, a:b], root[:, a:b], offs, CANONICAL_PARENTS), T)))

@@ -75,5 +75,5 @@ class PlacedLightRetargeterNet(LightRetargeterNet):
             return out
         samples = tgt_geometry.get("samples") if self.placement.push else None
         q = place_arms(out["q"], out["root"], src_geometry, tgt_geometry, kwargs["posed_src"], self.sensor_layout,
-                       samples, self.placement)
+                       samples, self.placement, q_copy=args[0] if args else kwargs.get("q_src"))
         return {**out, "q": q}

@@ -492,3 +492,55 @@ def test_a_brief_touch_is_reached_when_held_and_averaged_away_when_not(tiny_libr
         errors[name] = float(e)
     assert errors["held"] < 0.5 * errors["plain"], errors
     assert errors["held"] < 0.5 * errors["Copy"], errors
+
+
+def test_arms_toward_copy_moves_each_sides_arm_joints_alone_by_its_share():
+    from meshret.nets.arm_placement import arms_toward_copy
+
+    q, q_copy = matrix_to_6d(_random_rotations(2, 5, 22, seed=1)), matrix_to_6d(_random_rotations(2, 5, 22, seed=2))
+    zero, one = torch.zeros(2, 5, 2), torch.ones(2, 5, 2)
+    assert torch.equal(arms_toward_copy(q, q_copy, zero), q)
+    left = [JOINT_INDEX[f"Left{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand")]
+    right = [JOINT_INDEX[f"Right{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand")]
+    rest = [j for j in range(22) if j not in left + right]
+    out = arms_toward_copy(q, q_copy, one)
+    assert torch.equal(out[:, :, left + right], q_copy[:, :, left + right])
+    assert torch.equal(out[:, :, rest], q[:, :, rest])
+    half_left = torch.stack([torch.full((2, 5), 0.5), torch.zeros(2, 5)], -1)
+    out = arms_toward_copy(q, q_copy, half_left)
+    assert torch.allclose(out[:, :, left], 0.5 * (q + q_copy)[:, :, left])
+    assert torch.equal(out[:, :, right + rest], q[:, :, right + rest])
+
+
+def test_copy_near_contacts_places_the_hands_from_copy_where_the_source_hand_is_near_its_body(tiny_library):
+    """With every source pair within reach (a huge reach: the contact strength is 1 on every frame),
+    ``copy_near_contacts: 1`` places from Copy's arms whatever the incoming arms are (bit for bit what
+    Copy through the same stage gives); 0 leaves the incoming arms; on the T-pose (no source hand near
+    the body) the option changes nothing."""
+    from meshret.sensors import as_layout, pose_sensors
+
+    torch.set_num_threads(1)
+    clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
+    source = tiny_library.characters[clip.character]
+    target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
+    src, tgt = _bank_pair(source, target)
+    q_copy, root = clip.rotations[None, :24], clip.root[None, :24]
+    arms = [JOINT_INDEX[f"{s}{n}"] for s in ("Left", "Right") for n in ("Arm", "ForeArm")]
+    residual = torch.zeros_like(q_copy)
+    residual[:, :, arms] = 0.3 * torch.randn(1, 24, len(arms), 6, generator=torch.Generator().manual_seed(0))
+    q = matrix_to_6d(rotation_6d_to_matrix(q_copy + residual))
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q_copy), root, src["offsets"],
+                         CANONICAL_PARENTS)
+    layout = as_layout("paper")
+    near = PlacementOptions(reach=1e3, passes=1, copy_near_contacts=1.0)
+    from_copy = place_arms(q_copy, root, src, tgt, posed, layout, None, near, q_copy=q_copy)
+    assert torch.equal(place_arms(q, root, src, tgt, posed, layout, None, near, q_copy=q_copy), from_copy)
+    off = PlacementOptions(reach=1e3, passes=1, copy_near_contacts=0.0)
+    assert not torch.allclose(place_arms(q, root, src, tgt, posed, layout, None, off, q_copy=q_copy), from_copy, atol=1e-3)
+    R = torch.eye(3).repeat(1, 6, 22, 1, 1)  # the T-pose: the hands far from the body, contact strength 0
+    t_root = source.rest_joints[0].expand(1, 6, 3).clone()
+    t_posed = pose_sensors(src["sensors"], src["sensor_weights"], R, t_root, src["offsets"], CANONICAL_PARENTS)
+    t_q = matrix_to_6d(rotation_6d_to_matrix(matrix_to_6d(R) + residual[:, :6]))
+    gated = place_arms(t_q, t_root, src, tgt, t_posed, layout, None, PlacementOptions(copy_near_contacts=1.0),
+                       q_copy=matrix_to_6d(R))
+    assert torch.equal(gated, place_arms(t_q, t_root, src, tgt, t_posed, layout, None, PlacementOptions()))
