@@ -14,8 +14,12 @@ its test set). A network with its own output stage (``placement_options``) gets 
 Beside the network: ``--place-arms`` adds the rows model+place and Copy+place (the analytic arm
 placement), ``--refine N`` the row Copy+refine (and with ``--place-arms`` Copy+place+refine: the
 teacher the bundled network learns from, :mod:`meshret.teacher`), ``--no-model`` leaves the network out.
+``--unpaired DIR`` takes the sources from the BVH clips in DIR instead (each put on each performer the way
+the ``bvh_clips`` dataset puts a clip on a performer; ``../shared/data/bvh/cmu``: clips never trained on
+and never used to choose an option, the README's independent check).
 
     python benchmarks/bench_pretrained_quality.py [--ckpt CKPT] [--place-arms] [--refine 80] [--json out.json]
+    python benchmarks/bench_pretrained_quality.py --unpaired ../shared/data/bvh/cmu
 """
 
 from __future__ import annotations
@@ -81,6 +85,8 @@ def main(argv=None) -> int:
     p.add_argument("--refine", type=int, default=0,
                    help="also the row Copy+refine: Copy refined by meshret.refine for at most N steps (the teacher)")
     p.add_argument("--no-model", action="store_true", help="leave out the network's row (Copy+refine alone)")
+    p.add_argument("--unpaired", metavar="DIR",
+                   help="sources: the .bvh clips in DIR put on each performer (instead of --clips)")
     p.add_argument("--json", help="write the rows here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -92,6 +98,7 @@ def main(argv=None) -> int:
     from meshret.evaluate import MetricGeometry, pose as _pose
     from meshret.metrics.jitter import jitter
     from meshret.metrics.posture import hand_direction_cosine
+    from meshret.data.library import put_on_performer
     from meshret.io.rest_align import align_to_character
     from meshret.metrics import kept_contact_share
     from meshret.retarget import Retargeter
@@ -109,14 +116,19 @@ def main(argv=None) -> int:
             chars[name] = meshret.load_character(mix / "characters" / f"{name}.npz")
         return chars[name]
 
+    unpaired = sorted(Path(args.unpaired).glob("*.bvh")) if args.unpaired else None
+    if args.unpaired and not unpaired:
+        print(f"--unpaired {args.unpaired}: no .bvh clips there", file=sys.stderr)
+        return 2
     rows = []
     for perf in args.performers:
-        for clip in args.clips:
-            f = mix / "motions" / perf / f"{clip}.bvh"
+        for clip in [f.stem for f in unpaired] if unpaired else args.clips:
+            f = Path(args.unpaired) / f"{clip}.bvh" if unpaired else mix / "motions" / perf / f"{clip}.bvh"
             if not f.exists():
                 continue
             src = character(perf)
-            m = align_to_character(meshret.load_motion(f), src).resample(30.0)
+            m = (put_on_performer(meshret.load_motion(f), src) if unpaired
+                 else align_to_character(meshret.load_motion(f), src).resample(30.0))
             if args.max_frames:
                 m = m.slice(0, args.max_frames)
             src_posed = _pose(src, m, geometry, 2)

@@ -137,6 +137,23 @@ def mixamo_folder(root: str, characters: list[str] | None = None, fps: float = 3
     return MotionLibrary(chars, clips, name=f"mixamo_folder:{root_p.name}", paired=False)
 
 
+def put_on_performer(motion, performer: Character, fps: float = 30.0, max_frames: int | None = None):
+    """A clip without a mesh of its own put on ``performer`` the way Copy would, as a
+    :class:`~meshret.motion.Motion` at ``fps`` (its first ``max_frames`` frames where given): its local
+    rotations re-expressed against the performer's bind pose (:func:`meshret.io.rest_align.align_to_character`)
+    and its root trajectory (T, 3) scaled by the performer's rest hip height over the clip's median hip
+    height (cm), so the feet stay on the ground."""
+    from ..io.rest_align import align_to_character
+    from ..motion import Motion
+
+    m = align_to_character(motion, performer).resample(fps)
+    if max_frames:
+        m = m.slice(0, max_frames)
+    rest_hip = float(performer.rest_joints[0, 1] - performer.rest_joints[:, 1].min())
+    root = m.root * (rest_hip / float(m.root[:, 1].median().clamp(min=1.0)))
+    return Motion(root, m.rotations, m.fps, list(m.joint_names), name=m.name, source=m.source)
+
+
 @DATASETS.register("bvh_clips")
 def bvh_clips(root: str, performers: list[str], characters: dict[str, Character], fps: float = 30.0,
               pattern: str = "*.bvh", max_clips: int | None = None, max_frames: int | None = None,
@@ -153,7 +170,6 @@ def bvh_clips(root: str, performers: list[str], characters: dict[str, Character]
     import numpy as np
 
     from ..io import load_motion
-    from ..io.rest_align import align_to_character
 
     missing = [p for p in performers if p not in characters]
     if missing:
@@ -176,12 +192,8 @@ def bvh_clips(root: str, performers: list[str], characters: dict[str, Character]
         with warnings.catch_warnings():  # one rig, one warning: not one per clip
             if clips:
                 warnings.simplefilter("ignore", JointMapWarning)
-            m = align_to_character(load_motion(f), perf).resample(fps)
-        if max_frames:
-            m = m.slice(0, max_frames)
-        rest_hip = float(perf.rest_joints[0, 1] - perf.rest_joints[:, 1].min())
-        trajectory = m.root * (rest_hip / float(m.root[:, 1].median().clamp(min=1.0)))
-        clips.append(ClipRecord(name, f.stem, m.rotations, trajectory, fps, None, str(f)))
+            m = put_on_performer(load_motion(f), perf, fps, max_frames)
+        clips.append(ClipRecord(name, f.stem, m.rotations, m.root, fps, None, str(f)))
     return MotionLibrary({}, clips, name=f"bvh_clips:{Path(root).name}", paired=False)
 
 
