@@ -98,6 +98,11 @@ class PlacementOptions:
     #: network's residual keeps the residual away from contacts, and near them the hands are placed from
     #: Copy's arms (needs ``q_copy``; 0: the incoming pose as it is)
     copy_near_contacts: float = 0.0
+    #: cm, or None (off): after the passes, where a placed arm sits deeper inside the target's body than
+    #: Copy's (its arm samples' mean depth inside the distance grid, per side and frame) the arm is put
+    #: back towards Copy's, fully where the excess reaches this much (linearly up to it, low-passed): the
+    #: stage never sinks an arm much further into the body than Copy does (needs ``q_copy`` and the grid)
+    sink_guard: float | None = None
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -452,6 +457,29 @@ def arms_toward_copy(q, q_copy, share):
     return torch.lerp(q, q_copy, weight)
 
 
+def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest) -> torch.Tensor:
+    """(B, T, 2) each side's mean depth (cm, 0 outside) of the arm samples inside the target's body.
+
+    Args:
+        R: (B, T, 22, 3, 3) local rotations; root: (B, T, 3) cm; tgt: the target's bank entries (B = 1);
+        rows, weights: (B, P, 4, 3), (B, P, 22) the surface samples, the first ``n_arm`` on the arms;
+        seg: (n_arm,) :func:`arm_sample_segments`' segments (side = segment // 2); sdf: the target's
+        :class:`~meshret.body_sdf.BodySDF`; rest: (B, 22, 3) rest joint positions.
+    """
+    from ..kinematics import skinning_transforms
+
+    def depths(a: int, b: int):
+        fk = forward_kinematics(R[:, a:b], root[:, a:b], tgt["offsets"][:, None], CANONICAL_PARENTS)
+        posed = pose_sensors(rows[:, :n_arm], weights[:, :n_arm], R[:, a:b], root[:, a:b], tgt["offsets"],
+                             CANONICAL_PARENTS, frames=False, global_transforms=fk)
+        A_R, A_t = skinning_transforms(*fk, rest[:, None])
+        return sdf.push_depths(posed[0, :, :, 0], A_R[0], A_t[0], 0.0)[0]  # (b - a, n_arm)
+
+    depth = torch.cat(map_frame_ranges(depths, R.shape[1]), 0)
+    side = torch.stack([(seg // 2) == i for i in range(len(SIDES))], 0).to(depth.dtype)  # (2, n_arm)
+    return (depth @ side.T / side.sum(-1).clamp(min=1.0))[None]
+
+
 def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: PlacementOptions | None = None,
                sdf=None, q_copy=None):
     """The network's rotations with the arms placed (see the module docstring).
@@ -470,7 +498,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         opts: :class:`PlacementOptions`.
         sdf: the target's :class:`~meshret.body_sdf.BodySDF` (batch of one), or None: the push-out reads
             the body samples' tangent planes instead.
-        q_copy: (B, T, 22, 6) Copy's rotations (the source's local ones), read by ``copy_near_contacts``.
+        q_copy: (B, T, 22, 6) Copy's rotations (the source's local ones), read by ``copy_near_contacts`` and
+            ``sink_guard``.
 
     Returns:
         (B, T, 22, 6) local rotations.
@@ -580,6 +609,14 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         moves = (wrist, elbow, contact, alpha[..., None])
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
             R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves)), T), 1)
+    if opts.sink_guard is not None and q_copy is not None and seg is not None and rest is not None:
+        R_copy = rotation_6d_to_matrix(q_copy)
+        on = (lambda x: x[:, idx]) if strided else (lambda x: x)
+        excess = (arm_sink_depths(on(R), on(root), tgt, rows, weights, n_arm, seg, sdf, rest)
+                  - arm_sink_depths(on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest))
+        share = (excess / max(float(opts.sink_guard), 1e-6)).clamp(0.0, 1.0)  # (B, T', 2)
+        share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+        return matrix_to_6d(rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share)))
     return matrix_to_6d(R)
 
 

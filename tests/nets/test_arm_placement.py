@@ -544,3 +544,82 @@ def test_copy_near_contacts_places_the_hands_from_copy_where_the_source_hand_is_
     gated = place_arms(t_q, t_root, src, tgt, t_posed, layout, None, PlacementOptions(copy_near_contacts=1.0),
                        q_copy=matrix_to_6d(R))
     assert torch.equal(gated, place_arms(t_q, t_root, src, tgt, t_posed, layout, None, PlacementOptions()))
+
+
+def _sunk_left_arm(target, frames=8, angle=2.0):
+    """A target posed in its T-pose except the left upper arm swung down and across (``angle`` rad about
+    the forward axis), into the torso; (q (1, T, 22, 6), q_copy (T-pose), root)."""
+    import roma
+
+    R = torch.eye(3).repeat(1, frames, 22, 1, 1)
+    turn = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, -angle]))
+    R_sunk = R.clone()
+    R_sunk[:, :, JOINT_INDEX["LeftArm"]] = turn
+    root = target.rest_joints[0].expand(1, frames, 3).clone()
+    return matrix_to_6d(R_sunk), matrix_to_6d(R), root
+
+
+def test_arm_sink_depths_read_each_side_alone_and_are_zero_with_the_arms_out():
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.nets.arm_placement import arm_sample_segments, arm_sink_depths
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors.fk import rest_positions_from_offsets
+    from meshret.sensors.samples import stack_samples
+
+    torch.set_num_threads(1)
+    target = make_character("obese", seed=1)
+    tgt = CharacterBank.from_characters([target], "paper").select(torch.tensor([0]))
+    smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
+    seg, _ = arm_sample_segments(smp.weights[0], smp.rows[0], tgt["offsets"][0], smp.n_arm)
+    rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
+    sdf = body_sdf(target)
+    q_sunk, q_out, root = _sunk_left_arm(target)
+    out = arm_sink_depths(rotation_6d_to_matrix(q_out), root, tgt, smp.rows, smp.weights, smp.n_arm, seg, sdf, rest)
+    sunk = arm_sink_depths(rotation_6d_to_matrix(q_sunk), root, tgt, smp.rows, smp.weights, smp.n_arm, seg, sdf, rest)
+    assert out.shape == (1, 8, 2) and torch.equal(out, torch.zeros_like(out))  # the T-pose: both arms outside
+    assert (sunk[..., 0] > 0.5).all(), sunk  # the left arm inside the torso, by more than half a cm on average
+    assert torch.equal(sunk[..., 1], out[..., 1])  # the right arm has not moved
+    # the mean depth is the grid's depth of the left arm's samples averaged over them (zeros outside)
+    from meshret.kinematics import skinning_transforms
+    from meshret.sensors import pose_sensors
+
+    fk = forward_kinematics(rotation_6d_to_matrix(q_sunk), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    posed = pose_sensors(smp.rows[:, :smp.n_arm], smp.weights[:, :smp.n_arm], rotation_6d_to_matrix(q_sunk), root,
+                         tgt["offsets"], CANONICAL_PARENTS, frames=False, global_transforms=fk)
+    A_R, A_t = skinning_transforms(*fk, rest[:, None])
+    inside = (-sdf.query(posed[0, :, :, 0], A_R[0], A_t[0])).clamp(min=0)  # (T, P) cm, the grid read directly
+    left = (seg // 2) == 0
+    assert torch.allclose(sunk[0, :, 0], inside[:, left].mean(-1), atol=1e-4)
+
+
+def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other():
+    """An incoming left arm swung into the torso, Copy's arms out (the T-pose), the stage's own moves
+    off (no contacts, a vanishing push-out): with ``sink_guard`` the left arm is Copy's again and the
+    right arm is the incoming one; without it the left arm stays in the body."""
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import as_layout, pose_sensors
+    from meshret.sensors.samples import stack_samples
+
+    torch.set_num_threads(1)
+    source, target = make_character("average", seed=0), make_character("obese", seed=1)
+    bank = CharacterBank.from_characters([source, target], "paper")
+    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+    q_sunk, q_copy, root = _sunk_left_arm(target)
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q_copy), root, src["offsets"],
+                         CANONICAL_PARENTS)
+    smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
+    args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
+    still = dict(contact=False, passes=1, max_push=1e-9, stride=1)
+    guarded = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still, sink_guard=0.1),
+                         sdf=body_sdf(target), q_copy=q_copy)
+    plain = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still), sdf=body_sdf(target),
+                       q_copy=q_copy)
+    left = [JOINT_INDEX[f"Left{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand")]
+    rest = [j for j in range(22) if j not in left]
+    R_g, R_p = rotation_6d_to_matrix(guarded), rotation_6d_to_matrix(plain)
+    assert torch.allclose(R_g[:, :, left], rotation_6d_to_matrix(q_copy)[:, :, left], atol=1e-5)
+    assert torch.allclose(R_g[:, :, rest], R_p[:, :, rest], atol=1e-6)
+    assert torch.allclose(R_p, rotation_6d_to_matrix(q_sunk), atol=1e-4)  # nothing else moved the sunk arm
