@@ -122,15 +122,17 @@ def main(argv=None) -> int:
         return 2
     rows = []
     for perf in args.performers:
-        for clip in [f.stem for f in unpaired] if unpaired else args.clips:
-            f = Path(args.unpaired) / f"{clip}.bvh" if unpaired else mix / "motions" / perf / f"{clip}.bvh"
+        files = unpaired or [mix / "motions" / perf / f"{clip}.bvh" for clip in args.clips]
+        for f in files:
             if not f.exists():
                 continue
-            src = character(perf)
-            m = (put_on_performer(meshret.load_motion(f), src) if unpaired
-                 else align_to_character(meshret.load_motion(f), src).resample(30.0))
-            if args.max_frames:
-                m = m.slice(0, args.max_frames)
+            clip, src = f.stem, character(perf)
+            if unpaired:  # scaled to the performer on the frames kept, as the bvh_clips dataset does
+                m = put_on_performer(meshret.load_motion(f), src, max_frames=args.max_frames or None)
+            else:
+                m = align_to_character(meshret.load_motion(f), src).resample(30.0)
+                if args.max_frames:
+                    m = m.slice(0, args.max_frames)
             src_posed = _pose(src, m, geometry, 2)
             for tname in args.targets:
                 tgt = character(tname)

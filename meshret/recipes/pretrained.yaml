@@ -11,9 +11,9 @@ description: >-
   placing the hands from Copy's arms where the source's hand is near its body (copy_near_contacts) and
   never sinking an arm much deeper than Copy does (sink_guard): held-out penetration 0.65x Copy and
   contact error 0.66x pooled over the 12 pairs, on 12 CMU-clip pairs 0.67x and 0.50x (both chosen with
-  those pairs in view, README "Its output stage"); the
-  network alone 0.96x and 1.16x. At inference the latents are computed on every 3rd frame
-  (model.feature_stride) and interpolated: the same scores on the seen pairs, about 1.7x faster.
+  those pairs in view, README "Its output stage"); the network alone 0.96x and 1.16x. At inference the
+  latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
+  the seen pairs, about 1.7x faster.
 seed: 0
 data:
   dataset:
