@@ -106,8 +106,16 @@ def main(argv=None) -> int:
     model = None if args.no_model else (Retargeter.pretrained() if args.ckpt == "pretrained"
                                          else Retargeter.from_checkpoint(args.ckpt))
     copy = Retargeter.copy()
-    own = getattr(model.task.net, "placement_options", None) if model is not None else None
-    own_stage = bool(own() if callable(own) else None)
+    # the network's own arm placement: its output stage, or the stage a network after the placement
+    # (meshret.nets.after_stage) runs on Copy first; rows "network" (place_arms=False: no placement; for a
+    # network after the placement, the network on Copy) and "Copy+stage" (Copy through that placement)
+    net = model.task.net if model is not None else None
+    stage_of = getattr(net, "placement_options", None)
+    stage = (stage_of() if callable(stage_of) else None) or None
+    if stage is None and callable(getattr(net, "input_placement_options", None)):
+        stage = net.input_placement_options()
+    own = (lambda: dict(stage)) if stage else None
+    own_stage = bool(stage)
     geometry = MetricGeometry("paper")
     chars = {}
 

@@ -43,19 +43,22 @@ def build_net(recipe: dict, field) -> nn.Module:
 
 
 def copy_pose_inputs(field, coords, R_src, root_src, src: dict, tgt: dict, posed_src, selection,
-                     fk_src=None) -> dict:
+                     fk_src=None, R_base=None) -> dict:
     """What a network that corrects Copy reads (``reads_copy_pose``): Copy's posed target sensors and
     their field on the source's pairs, both characters' joint positions and the hips' rotation.
 
     ``R_src``: (B, T, 22, 3, 3) the source's local rotations; ``posed_src`` (B, T, S, 4, 3) its posed
     sensors and ``selection`` the pairs selected on them; ``fk_src`` the source's global joint rotations
-    and positions if the caller has them (else computed here)."""
+    and positions if the caller has them (else computed here). ``R_base``: (B, T, 22, 3, 3) the target
+    pose the network corrects when it is not Copy (a network after the arm placement,
+    :mod:`meshret.nets.after_stage`: Copy through the placement); the "Copy" entries then describe it."""
     from .kinematics import forward_kinematics
     from .nets.retargeter import retarget_root
 
     root_copy = retarget_root(root_src, src["hip_height"], tgt["hip_height"])
-    fk_copy = forward_kinematics(R_src, root_copy, tgt["offsets"][:, None], CANONICAL_PARENTS)
-    posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_src, root_copy, tgt["offsets"],
+    R_copy = R_src if R_base is None else R_base
+    fk_copy = forward_kinematics(R_copy, root_copy, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    posed_copy = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_copy, root_copy, tgt["offsets"],
                               CANONICAL_PARENTS, global_transforms=fk_copy)
     field_copy = field.compute(posed_copy, selection, tgt["sensor_valid"], src["sensor_valid"], coords,
                                height=tgt["height"])
@@ -67,8 +70,11 @@ def copy_pose_inputs(field, coords, R_src, root_src, src: dict, tgt: dict, posed
             "radius_tgt": tgt["arm_radius"]}
 
 
-def source_inputs(field, net, coords, parts, q_src, root_src, src: dict, tgt: dict) -> tuple[dict, dict]:
+def source_inputs(field, net, coords, parts, q_src, root_src, src: dict, tgt: dict, q_base=None) -> tuple[dict, dict]:
     """Everything the network reads besides the characters' rest geometry, frame by frame.
+
+    ``q_base``: (B, T, 22, 6) the target pose a network after the arm placement corrects (its "Copy"
+    inputs are read on it, :func:`copy_pose_inputs`), or None: Copy.
 
     Returns ``(pieces, extra)``: ``pieces`` = ``{"R_src", "posed_src", "selection", "field_src"}`` (the
     source's rotations as matrices, posed sensors, the pairs selected on them and their field) and
@@ -86,19 +92,27 @@ def source_inputs(field, net, coords, parts, q_src, root_src, src: dict, tgt: di
                               height=src["height"])
     if hasattr(field, "clean_source"):
         field_src = field.clean_source(field_src, posed_src, src["arm_radius"])
-    extra = copy_pose_inputs(field, coords, R_src, root_src, src, tgt, posed_src, selection, fk_src) \
+    R_base = rotation_6d_to_matrix(q_base) if q_base is not None else None
+    extra = copy_pose_inputs(field, coords, R_src, root_src, src, tgt, posed_src, selection, fk_src, R_base) \
         if getattr(net, "reads_copy_pose", False) else {}
     return {"R_src": R_src, "posed_src": posed_src, "selection": selection, "field_src": field_src}, extra
 
 
-def forward_pass(field, net, coords, parts, q_src, root_src, src: dict, tgt: dict, place: bool = True):
+def forward_pass(field, net, coords, parts, q_src, root_src, src: dict, tgt: dict, place: bool = True,
+                 q_base=None):
     """Q̂_B for a batch: ``(out, posed_src, selection, field_src)`` with ``out = {"q": (B, T, 22, 6),
     "root": (B, T, 3)}`` (see :meth:`meshret.task.MeshRetTask.retarget`).
+
+    ``q_base``: (B, T, 22, 6) the placed pose a network that reads one (``reads_base_pose``,
+    :mod:`meshret.nets.after_stage`) corrects; None: Copy (such a network then corrects Copy).
 
     ``place``: a network with an output placement stage (``reads_geometry``,
     :mod:`meshret.nets.placed`) is given the characters' geometry and runs it; False leaves it out
     (:class:`~meshret.retarget.Retargeter` runs the stage once over the whole clip instead)."""
-    p, extra = source_inputs(field, net, coords, parts, q_src, root_src, src, tgt)
+    q_base = q_base if getattr(net, "reads_base_pose", False) else None
+    p, extra = source_inputs(field, net, coords, parts, q_src, root_src, src, tgt, q_base)
+    if q_base is not None:
+        extra = {**extra, "q_base": q_base}
     if place and getattr(net, "reads_geometry", False):
         extra = {**extra, "src_geometry": src, "tgt_geometry": tgt}
     out = net(q_src, root_src, p["field_src"], src["sensors"], src["sensor_valid"], tgt["sensors"],
@@ -134,6 +148,6 @@ class RetargetNetwork(nn.Module):
             raise RuntimeError(f"unexpected entries {other} beside net.* and disc.*")
         self.net.load_state_dict({k[4:]: v for k, v in state_dict.items() if k.startswith("net.")})
 
-    def retarget(self, q_src, root_src, src: dict, tgt: dict, place: bool = True):
+    def retarget(self, q_src, root_src, src: dict, tgt: dict, place: bool = True, q_base=None):
         """As :meth:`meshret.task.MeshRetTask.retarget`."""
-        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt, place)
+        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt, place, q_base)

@@ -149,7 +149,7 @@ class Retargeter:
 
     @torch.no_grad()
     def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank,
-                 batched: bool | None = None) -> torch.Tensor:
+                 batched: bool | None = None, q_base: torch.Tensor | None = None) -> torch.Tensor:
         """(T, 22, 6) network output for the whole clip by overlapping windows, cross-faded.
 
         Args:
@@ -158,6 +158,8 @@ class Retargeter:
             batched: default :attr:`batched`. True: every window goes through one batched forward pass
                 (:meth:`_window_outputs`); False: the windows one by one through ``task.retarget``.
                 Both give the same windows (tested), so the cross-faded result is the same.
+            q_base: (T, 22, 6) the placed pose a network after the arm placement corrects
+                (:mod:`meshret.nets.after_stage`), or None: Copy.
         """
         T = q.shape[0]
         W = min(self.window, T)
@@ -172,10 +174,11 @@ class Retargeter:
             ramp[-self.overlap:] = r.flip(0)
         starts = self._windows(T)
         if self.batched if batched is None else batched:
-            outs = self._window_outputs(q, root, src, tgt, starts, W)
+            outs = self._window_outputs(q, root, src, tgt, starts, W, q_base)
         else:
             # an output placement stage (meshret.nets.placed) runs once over the clip, in retarget()
-            outs = [self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt, place=False)[0]["q"][0]
+            outs = [self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt, place=False,
+                                       q_base=None if q_base is None else q_base[None, s:s + W])[0]["q"][0]
                     for s in starts]
         for i, s in enumerate(starts):
             w = ramp.clone()
@@ -187,7 +190,8 @@ class Retargeter:
             wsum[s:s + W] += w[:, None, None]
         return matrix_to_6d(rotation_6d_to_matrix(acc / wsum))
 
-    def _window_outputs(self, q, root, src: dict, tgt: dict, starts: list[int], W: int) -> torch.Tensor:
+    def _window_outputs(self, q, root, src: dict, tgt: dict, starts: list[int], W: int,
+                        q_base: torch.Tensor | None = None) -> torch.Tensor:
         """(n_windows, W, 22, 6) network outputs of the windows ``q[s:s + W]``, batched.
 
         With the paper's wiring (:class:`~meshret.nets.retargeter.MeshRetNet` and a DMI encoder whose
@@ -210,11 +214,17 @@ class Retargeter:
             # a network whose steps up to a temporal head read one frame each (the light network):
             # the clip's per-frame latents once (source and Copy sensors, fields, pair encoder), then
             # only the temporal head per window
-            h = self._clip_frame_features(q, root, src, tgt)  # (T, d)
+            h = self._clip_frame_features(q, root, src, tgt, q_base)  # (T, d)
+            bw = q_base[idx] if q_base is not None else None
             return torch.cat([net.temporal_head(h[idx[i:i + step]], qw[i:i + step], rw[i:i + step],
                                                 src["hip_height"].expand(len(qw[i:i + step])),
-                                                tgt["hip_height"].expand(len(qw[i:i + step])))["q"]
+                                                tgt["hip_height"].expand(len(qw[i:i + step])),
+                                                None if bw is None else bw[i:i + step])["q"]
                               for i in range(0, n, step)])
+        if q_base is not None:
+            from .errors import ConfigError
+
+            raise ConfigError("a placed base pose is read only by a network with frame_features (the light network)")
         if type(net).forward is not MeshRetNet.forward or not getattr(getattr(net, "dmi", None), "frame_local", False):
             return torch.cat([task.retarget(qw[i:i + step], rw[i:i + step], one(src, len(qw[i:i + step])),
                                             one(tgt, len(qw[i:i + step])), place=False)[0]["q"]
@@ -230,11 +240,11 @@ class Retargeter:
                                         h_geo_src.expand(k, -1), qi))
         return torch.cat(outs)
 
-    def _clip_frame_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
+    def _clip_frame_features(self, q, root, src: dict, tgt: dict, q_base=None) -> torch.Tensor:
         """(T, d) ``net.frame_features`` of the whole clip, in pieces of :attr:`segment` frames (side by side
         on threads, :mod:`meshret.frame_threads`), on every :attr:`feature_stride`-th frame and interpolated
         between, from the inputs :func:`meshret.inference.source_inputs` computes (the Copy pose's field
-        among them)."""
+        among them; on ``q_base`` (T, 22, 6) where given)."""
         from .frame_threads import map_frame_ranges
         from .inference import source_inputs
         from .nets.arm_placement import every_nth_frame, interpolate_frames
@@ -244,10 +254,12 @@ class Retargeter:
         stride = self.feature_stride if self.feature_stride is not None else getattr(net, "feature_stride", 1)
         idx = every_nth_frame(T, stride)  # frame-local latents: any subset of frames is computed alike
         q, root = q[idx], root[idx]
+        q_base = q_base[idx] if q_base is not None else None
 
         def piece(a: int, b: int) -> torch.Tensor:
             qs, rs = q[None, a:b], root[None, a:b]
-            p, extra = source_inputs(task.field, net, task.coords, task.parts, qs, rs, src, tgt)
+            p, extra = source_inputs(task.field, net, task.coords, task.parts, qs, rs, src, tgt,
+                                     None if q_base is None else q_base[None, a:b])
             return net.frame_features(qs, p["field_src"], task.coords, src["height"], tgt["height"], **extra)[0]
 
         h = torch.cat(map_frame_ranges(piece, q.shape[0], most=max(1, int(self.segment))))
@@ -283,6 +295,8 @@ class Retargeter:
         network's (or Copy's) arms on the source's hand contacts and out of the body
         (:mod:`meshret.nets.arm_placement`) before any refinement; None (default) runs the network's own
         output stage where it has one (its ``placement_options()``, e.g. the bundled network's), False none.
+        A network that runs after the placement (:mod:`meshret.nets.after_stage`) gets it on Copy first:
+        None or True its own ``input_placement``, a dict those options, False none (it then corrects Copy).
         """
         if refine < 0:
             from .errors import InvalidValueError
@@ -297,7 +311,15 @@ class Retargeter:
             bank = CharacterBank.from_characters([source, target], self.layout)
             hips = bank.hip_height
         root = retarget_root(m30.root[None], hips[:1], hips[1:])[0]
-        if self.task is not None:
+        input_stage = getattr(self.task.net, "input_placement_options", None) if self.task is not None else None
+        if callable(input_stage):  # the placement on Copy, then the network on the placed pose
+            q_base = None
+            if place_arms is not False:
+                opts = input_stage() if place_arms in (None, True) else dict(place_arms)
+                q_base = self._place_arms(m30, m30.rotations.clone(), root, bank, source, target, opts)
+            q = self._network(m30.rotations, m30.root, bank, q_base=q_base)
+            place_arms = False
+        elif self.task is not None:
             q = self._network(m30.rotations, m30.root, bank)
         else:
             q = m30.rotations.clone()

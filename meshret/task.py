@@ -107,10 +107,10 @@ class MeshRetTask(L.LightningModule):
         return dm.val_split_names() if dm is not None and hasattr(dm, "val_split_names") else list(SPLITS)
 
     # -- the forward pass -----------------------------------------------------------------------------
-    def retarget(self, q_src, root_src, src: dict, tgt: dict, place: bool = True):
+    def retarget(self, q_src, root_src, src: dict, tgt: dict, place: bool = True, q_base=None):
         """Q̂_B for a batch. Returns the network output and the source field pieces
-        (:func:`meshret.inference.forward_pass`; ``place`` as there)."""
-        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt, place)
+        (:func:`meshret.inference.forward_pass`; ``place`` and ``q_base`` as there)."""
+        return forward_pass(self.field, self.net, self.coords, self.parts, q_src, root_src, src, tgt, place, q_base)
 
     def copy_pose_inputs(self, q_src, R_src, root_src, src: dict, tgt: dict, posed_src, selection) -> dict:
         """What a network that corrects Copy reads (:func:`meshret.inference.copy_pose_inputs`)."""
@@ -121,7 +121,11 @@ class MeshRetTask(L.LightningModule):
         src, tgt = _geometry(self.bank, batch["src"], dev), _geometry(self.bank, batch["tgt"], dev)
         if self.net_reads_samples:  # a stage inside the network pushes the arms out
             tgt = {**tgt, "samples": self._target_samples(batch["tgt"], dev)}
-        out, posed_src, selection, field_src = self.retarget(batch["q_src"], batch["root_src"], src, tgt)
+        # a network after the arm placement (reads_base_pose) corrects the item's placed pose; the losses
+        # that read "q_src" as the pose to stay near (rec, smooth) then read that pose
+        q_base = batch.get("q_base") if getattr(self.net, "reads_base_pose", False) else None
+        out, posed_src, selection, field_src = self.retarget(batch["q_src"], batch["root_src"], src, tgt,
+                                                             q_base=q_base)
         R_pred = rotation_6d_to_matrix(out["q"])
         posed_pred = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_pred, out["root"], tgt["offsets"],
                                   CANONICAL_PARENTS)
@@ -139,7 +143,7 @@ class MeshRetTask(L.LightningModule):
             extra = {"posed_samples_pred": pose_sensors(rows, weights, R_pred[:, ::stride], out["root"][:, ::stride],
                                                         tgt["offsets"], CANONICAL_PARENTS),
                      "samples_n_arm": self.samples.n_arm}
-        return {**extra, "q_src": batch["q_src"], "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
+        return {**extra, "q_src": batch["q_src"] if q_base is None else q_base, "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
                 "joints_src": joints_src, "joints_pred": joints_pred, "batch": batch,
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
                 "contact_groups": (self._hand_sensors.to(dev), self._body_sensors.to(dev)),

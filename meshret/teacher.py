@@ -9,10 +9,14 @@ get the clip retargeted by Copy + refinement (``steps`` at most, ``options`` as
 training items (:attr:`~meshret.data.library.MotionLibrary.teachers`); the clips themselves are not new
 sources. Held-out characters and motions must be left out of ``targets`` and ``performers`` /
 ``exclude_motions`` (the recipe passes its split), or they would leak into training. ``sources``
-(glob patterns on the clip's file) and ``max_clips`` pick a subset.
+(glob patterns on the clip's file) and ``max_clips`` pick a subset. ``place_arms`` (True, or a dict of
+:class:`~meshret.nets.arm_placement.PlacementOptions`) runs the arm placement on Copy before the
+refinement; with ``store_base`` the placed pose itself is kept beside the refined one (the record's
+``base_rotations``): what a network trained after that placement (``meshret_light_after_stage``,
+:mod:`meshret.nets.after_stage`) starts from, so it learns the refinement's change to the placed pose.
 
 Each pair is cached on disk (``$MESHRET_CACHE/teacher`` or ``~/.cache/meshret/teacher``, one ``.pt``
-of ``rotations`` (T, 22, 6) and ``root`` (T, 3) cm), keyed by the clip's content, both characters'
+of ``rotations`` (T, 22, 6) and ``root`` (T, 3) cm, with ``store_base`` also ``base_rotations``), keyed by the clip's content, both characters'
 digests, the options, the package version and a digest of the refinement's source files
 (:func:`refinement_code_digest`: changing :mod:`meshret.refine` without a version bump refines again
 instead of reusing stale pairs), so a rerun (or a resumed ``meshret fit``) refines nothing
@@ -59,7 +63,7 @@ def refinement_code_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def teacher_key(clip: ClipRecord, source, target, steps: int, options: dict, place_arms: bool) -> str:
+def teacher_key(clip: ClipRecord, source, target, steps: int, options: dict, place_arms: bool | dict) -> str:
     """Content key of one teacher pair (clip motion, both characters, refinement settings, version and
     the refinement's code digest)."""
     from .version import __version__
@@ -67,7 +71,8 @@ def teacher_key(clip: ClipRecord, source, target, steps: int, options: dict, pla
     h = hashlib.sha1()
     h.update(clip.rotations.detach().cpu().numpy().astype(np.float32).tobytes())
     h.update(clip.root.detach().cpu().numpy().astype(np.float32).tobytes())
-    h.update(f"{clip.fps}|{source.digest()}|{target.digest()}|{steps}|{place_arms}|{__version__}|"
+    arms = json.dumps(place_arms, sort_keys=True) if isinstance(place_arms, dict) else str(place_arms)
+    h.update(f"{clip.fps}|{source.digest()}|{target.digest()}|{steps}|{arms}|{__version__}|"
              f"{refinement_code_digest()}".encode())
     h.update(json.dumps(options, sort_keys=True, default=str).encode())
     return h.hexdigest()[:20]
@@ -98,9 +103,10 @@ def choose_pairs(clips: list[ClipRecord], performers, targets, per_clip: int, ex
 
 @DATASETS.register("refined_pairs")
 def refined_pairs(library: MotionLibrary, performers: list[str], targets: list[str], per_clip: int = 2,
-                  steps: int = 80, options: dict | None = None, place_arms: bool = False,
+                  steps: int = 80, options: dict | None = None, place_arms: bool | dict = False,
                   exclude_motions: list[str] | None = None, max_clips: int | None = None, seed: int = 0,
-                  sources: list[str] | None = None, root: str | None = None, progress: bool = True) -> MotionLibrary:
+                  sources: list[str] | None = None, root: str | None = None, progress: bool = True,
+                  store_base: bool = False) -> MotionLibrary:
     """Teacher pairs over ``library`` (the characters and clips of the ``combined`` parts before this one).
 
     Returns a library with no characters and no clips whose ``teachers`` map ``(clip.source, target)``
@@ -116,6 +122,10 @@ def refined_pairs(library: MotionLibrary, performers: list[str], targets: list[s
         raise ConfigError(f"refined_pairs: characters {unknown} are not in the parts before it "
                           f"({sorted(library.characters)})")
     options = dict(options or {})
+    if not isinstance(place_arms, bool):  # a recipe node: plain options, checked by the placement
+        place_arms = dict(place_arms)
+    if store_base and not place_arms:
+        raise ConfigError("refined_pairs.store_base: needs place_arms (the base is Copy through the placement)")
     pairs = choose_pairs(library.clips, performers, targets, per_clip, exclude_motions, seed, max_clips, sources)
     folder = Path(root) if root else teacher_cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
@@ -132,14 +142,19 @@ def refined_pairs(library: MotionLibrary, performers: list[str], targets: list[s
                 data = torch.load(path, weights_only=True)
             except Exception:  # a corrupt or foreign file: refine again and overwrite
                 data = None
+        motion = Motion(root=clip.root, rotations=clip.rotations, fps=clip.fps, name=clip.motion)
         if data is None:
-            motion = Motion(root=clip.root, rotations=clip.rotations, fps=clip.fps, name=clip.motion)
             out = copy.retarget(motion, src, tgt, refine=steps, refine_options=options, progress=False,
                                 place_arms=place_arms)
             data = {"rotations": out.rotations.detach().float(), "root": out.root.detach().float()}
             atomic_torch_save(data, path)
+        if store_base and "base_rotations" not in data:  # the placement alone: cheap, kept with the pair
+            data = {**data, "base_rotations": copy.retarget(motion, src, tgt, progress=False,
+                                                            place_arms=place_arms).rotations.detach().float()}
+            atomic_torch_save(data, path)
         teachers[(clip.source, tname)] = ClipRecord(tname, clip.motion, data["rotations"], data["root"], clip.fps,
-                                                    None, f"teacher:{clip.source}->{tname}")
+                                                    None, f"teacher:{clip.source}->{tname}",
+                                                    data.get("base_rotations") if store_base else None)
         bar.update(1)
     bar.close()
     return MotionLibrary({}, [], name="refined_pairs", paired=False, teachers=teachers)

@@ -288,6 +288,9 @@ def load_initial_weights(task, source) -> None:
     except (RuntimeError, KeyError) as exc:
         raise ConfigError(f"init_weights: {path} does not fit the recipe's network "
                           f"({str(exc).splitlines()[0][:200]})") from None
+    hook = getattr(task.net, "after_initial_weights", None)
+    if callable(hook):  # e.g. a network that starts from earlier features with a fresh head
+        hook()
 
 
 def fit(recipe: dict, ckpt_path: str | None = None, run_name: str | None = None) -> dict:

@@ -28,7 +28,11 @@ def _window(clip, start: int, T: int):
 
 
 def _item(lib, names, clip, start: int, T: int, src: int, tgt: int) -> dict:
-    """One item: the source window, and the same window of the motion on the target when it exists."""
+    """One item: the source window, and the same window of the motion on the target when it exists.
+
+    Where the library's teacher pairs keep a placed base pose (``lib.has_bases``) every item also has
+    ``q_base`` (T, 22, 6): the pair's placed pose where the target is a teacher's, else the source's
+    rotations (Copy), and ``has_base``."""
     q, root = _window(clip, start, T)
     item = {"src": src, "tgt": tgt, "q_src": q, "root_src": root}
     gt = clip if tgt == src else lib.target_of(clip, names[tgt])
@@ -37,6 +41,10 @@ def _item(lib, names, clip, start: int, T: int, src: int, tgt: int) -> dict:
         item["has_gt"] = True
     else:
         item["q_gt"], item["root_gt"], item["has_gt"] = q, root, False
+    if lib.has_bases:
+        base = gt.base_rotations if tgt != src and item["has_gt"] else None
+        item["q_base"] = base[torch.arange(start, start + T).clamp(max=base.shape[0] - 1)] if base is not None else q
+        item["has_base"] = base is not None
     return item
 
 
@@ -49,13 +57,14 @@ class TrainWindows(Dataset):
     """
 
     def __init__(self, library: MotionLibrary, clips: list[int], targets: list[str], names: list[str], window: int,
-                 p_same: float, length: int, seed: int, p_teacher: float = 0.0):
+                 p_same: float, length: int, seed: int, p_teacher: float = 0.0, p_taught_clip: float = 0.0):
         self.lib, self.clips, self.window, self.p_same, self.length, self.seed = library, clips, window, p_same, length, seed
-        self.names, self.p_teacher = names, float(p_teacher)
+        self.names, self.p_teacher, self.p_taught_clip = names, float(p_teacher), float(p_taught_clip)
         self.targets = [names.index(t) for t in targets]
         seen = set(targets)
         self.teacher_targets = {ci: [names.index(t) for t in library.teacher_targets(library.clips[ci]) if t in seen]
                                 for ci in set(clips)} if library.teachers else {}
+        self.taught_clips = sorted(ci for ci, t in self.teacher_targets.items() if t)
 
     def __len__(self):
         return self.length
@@ -63,7 +72,10 @@ class TrainWindows(Dataset):
     def __getitem__(self, k):
         epoch, i = divmod(int(k), self.length)
         rng = np.random.default_rng([self.seed, epoch, i])
-        ci = self.clips[rng.integers(len(self.clips))]
+        if self.p_taught_clip and self.taught_clips and rng.random() < self.p_taught_clip:
+            ci = self.taught_clips[rng.integers(len(self.taught_clips))]  # a clip with teacher pairs
+        else:
+            ci = self.clips[rng.integers(len(self.clips))]
         clip = self.lib.clips[ci]
         start = int(rng.integers(0, max(1, clip.num_frames - self.window + 1)))
         src = self.names.index(clip.character)
@@ -165,6 +177,8 @@ class RetargetDataModule(L.LightningDataModule):
         p_same: probability that the target is the source character.
         p_teacher: probability that a clip with teacher pairs (:mod:`meshret.teacher`) takes one of their
             targets (the refined motion is then the item's ground truth).
+        p_taught_clip: probability that a training item draws its clip from those with teacher pairs (else
+            from all seen clips, as with 0): teacher pairs are a few per cent of the clips.
         epoch_length: training items per epoch.
         val_per_split: evaluation items per split.
         layout: the sensor layout node the bank is built with.
@@ -172,13 +186,13 @@ class RetargetDataModule(L.LightningDataModule):
 
     def __init__(self, dataset, split=None, window: int = 30, batch_size: int = 32, num_workers: int = 0,
                  p_same: float = 0.5, epoch_length: int = 2048, val_per_split: int = 16, layout="paper", seed: int = 0,
-                 p_teacher: float = 0.0):
+                 p_teacher: float = 0.0, p_taught_clip: float = 0.0):
         super().__init__()
         self.dataset_node = dataset
         self.split_spec = dict(split or {})
         self.window, self.batch_size, self.num_workers = window, batch_size, num_workers
         self.p_same, self.epoch_length, self.val_per_split, self.layout, self.seed = p_same, epoch_length, val_per_split, layout, seed
-        self.p_teacher = p_teacher
+        self.p_teacher, self.p_taught_clip = p_teacher, p_taught_clip
         self.library: MotionLibrary | None = None
         self.bank: CharacterBank | None = None
         self.split: Split | None = None
@@ -200,7 +214,7 @@ class RetargetDataModule(L.LightningDataModule):
 
             raise ConfigError("data.split: no training clips left (all characters or motions are unseen)")
         self.train_set = TrainWindows(self.library, train_clips, self.split.seen_characters, names, self.window,
-                                      self.p_same, self.epoch_length, self.seed, self.p_teacher)
+                                      self.p_same, self.epoch_length, self.seed, self.p_teacher, self.p_taught_clip)
         self.val_sets = {s: EvalWindows(self.library, eval_items(self.library, self.split, s, self.val_per_split,
                                                                  self.window, self.seed), names, self.window)
                          for s in SPLITS}

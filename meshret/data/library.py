@@ -29,6 +29,9 @@ class ClipRecord:
     fps: float = 30.0
     contact_frames: torch.Tensor | None = None
     source: str = ""
+    #: (T, 22, 6) the pose a network that corrects a placed pose starts from (a teacher pair's Copy through
+    #: the arm placement, :mod:`meshret.teacher` ``store_base``), or None: Copy (the source's rotations)
+    base_rotations: torch.Tensor | None = None
 
     @property
     def num_frames(self) -> int:
@@ -67,6 +70,11 @@ class MotionLibrary:
         """The motion of ``clip`` on ``character``: a teacher's pair first, else the ground truth (the same
         motion performed by ``character``), else None."""
         return self.teachers.get((clip.source, character)) or self.find(character, clip.motion)
+
+    @property
+    def has_bases(self) -> bool:
+        """Whether teacher pairs keep a placed base pose (``base_rotations``): items then carry ``q_base``."""
+        return any(t.base_rotations is not None for t in self.teachers.values())
 
     def teacher_targets(self, clip: ClipRecord) -> list[str]:
         """Names of the characters a teacher pair exists for with ``clip`` as the source."""

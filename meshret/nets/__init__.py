@@ -16,6 +16,7 @@ from .discriminator import TemporalConvDiscriminator  # noqa: F401
 from .retargeter import MeshRetNet, retarget_root  # noqa: F401
 from .light import LightPairEncoder, LightRetargeterNet  # noqa: F401
 from .placed import PlacedLightRetargeterNet  # noqa: F401
+from .after_stage import AfterStageLightRetargeterNet  # noqa: F401
 
 __all__ = ["PointNet", "SemanticEmbedding", "masked_max", "sinusoidal_encoding", "GeometryEncoder", "DMIEncoder",
            "DMI_GROUPS", "MotionEncoder", "RetargetTransformer", "alignment_mask", "TemporalConvDiscriminator",

@@ -239,20 +239,21 @@ class LightRetargeterNet(nn.Module):
                           ratio[:, None].expand(B, T, 2)], -1)
         return self.mix(torch.cat([h_pairs, self.pose(pose)], -1))
 
-    def temporal_head(self, h, q_src, root_src, hip_src, hip_tgt) -> dict[str, torch.Tensor]:
+    def temporal_head(self, h, q_src, root_src, hip_src, hip_tgt, q_base=None) -> dict[str, torch.Tensor]:
         """The window's output from its per-frame latents ``h`` (B, T, d_model) (:meth:`frame_features`):
-        positional encoding, the temporal transformer and the arm residual on ``q_src`` (B, T, 22, 6)."""
+        positional encoding, the temporal transformer and the arm residual on ``q_src`` (B, T, 22, 6), or on
+        ``q_base`` (B, T, 22, 6) where given (a placed pose, :mod:`meshret.nets.after_stage`)."""
         from .retargeter import retarget_root
 
         B, T = q_src.shape[:2]
         h = h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None]
         delta = self.head(self.temporal(h)).reshape(B, T, len(ARM_JOINTS), 6)
-        q = q_src.index_add(2, self.arm_joints, delta)
+        q = (q_src if q_base is None else q_base).index_add(2, self.arm_joints, delta)
         return {"q": q, "root": retarget_root(root_src, hip_src, hip_tgt)}
 
     def forward(self, q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords, parts,
                 height_src, height_tgt, hip_src, hip_tgt, *, posed_src, posed_copy, field_copy, joints_src,
-                joints_copy, hips_rotation, radius_src, radius_tgt) -> dict[str, torch.Tensor]:
+                joints_copy, hips_rotation, radius_src, radius_tgt, q_base=None) -> dict[str, torch.Tensor]:
         """Arm-corrected rotations.
 
         Args:
@@ -263,6 +264,8 @@ class LightRetargeterNet(nn.Module):
             joints_src, joints_copy: (B, T, 22, 3) global joint positions, cm; hips_rotation (B, T, 3, 3)
                 (the same for both: Copy keeps the root's rotation).
             height_src, height_tgt, hip_src, hip_tgt, radius_src, radius_tgt: (B,) cm.
+            q_base: (B, T, 22, 6) the pose the residual is added to, or None: ``q_src`` (Copy); the
+                "Copy" inputs above then describe it (:func:`meshret.inference.copy_pose_inputs`).
             The remaining arguments are the paper network's and are not read.
 
         Returns:
@@ -273,4 +276,4 @@ class LightRetargeterNet(nn.Module):
                                 posed_copy=posed_copy, field_copy=field_copy, joints_src=joints_src,
                                 joints_copy=joints_copy, hips_rotation=hips_rotation, radius_src=radius_src,
                                 radius_tgt=radius_tgt)
-        return self.temporal_head(h, q_src, root_src, hip_src, hip_tgt)
+        return self.temporal_head(h, q_src, root_src, hip_src, hip_tgt, q_base)

@@ -93,3 +93,53 @@ def test_teacher_key_changes_with_the_refinement_code(monkeypatch):
     assert len(teacher.refinement_code_digest()) == 16
     monkeypatch.setattr(teacher, "refinement_code_digest", lambda: "edited-refine")
     assert teacher.teacher_key(clip, Char("a"), Char("b"), 80, {}, True) != key  # edited code: refine again
+
+
+@pytest.mark.slow
+def test_store_base_keeps_copy_through_the_placement_and_items_carry_it(tiny_data_root, tmp_path):
+    """``store_base``: the record's ``base_rotations`` is Copy through ``place_arms`` (what a network after
+    the placement starts from), and every item then has ``q_base``: that pose's window for the taught
+    target, the source's rotations (Copy) for any other."""
+    from meshret.data.library import combined
+    from meshret.motion import Motion
+    from meshret.retarget import Retargeter
+
+    node = [{"type": "procedural", "n_characters": 4, "variations": 1, "workers": 1, "progress": False}]
+    names = combined(node).character_names
+    stage = {"push": False}
+    teacher = {"type": "refined_pairs", "performers": names[:1], "targets": names[1:2], "per_clip": 1, "steps": 1,
+               "max_clips": 1, "root": str(tmp_path), "progress": False, "place_arms": stage, "store_base": True}
+    lib = combined(node + [teacher])
+    (source, target), record = next(iter(lib.teachers.items()))
+    clip = next(c for c in lib.clips if c.source == source)
+    placed = Retargeter.copy().retarget(Motion(root=clip.root, rotations=clip.rotations, fps=clip.fps),
+                                        lib.characters[clip.character], lib.characters[target], progress=False,
+                                        place_arms=stage)
+    assert lib.has_bases
+    torch.testing.assert_close(record.base_rotations, placed.rotations, atol=1e-5, rtol=1e-5)
+    names = lib.character_names
+    ci = lib.clips.index(clip)
+    ds = TrainWindows(lib, [ci], names, names, window=10, p_same=0.0, length=8, seed=0, p_teacher=1.0)
+    item = ds[0]
+    assert names[item["tgt"]] == target and item["has_base"]
+    start = next(s for s in range(clip.num_frames) if torch.equal(item["q_src"], clip.rotations[s:s + 10]))
+    assert torch.equal(item["q_base"], record.base_rotations[start:start + 10])
+    other = TrainWindows(lib, [ci], names, names, window=10, p_same=1.0, length=4, seed=0)[0]
+    assert not other["has_base"] and torch.equal(other["q_base"], other["q_src"])
+    with pytest.raises(ConfigError, match="store_base"):
+        combined(node + [{**teacher, "place_arms": False}])
+
+
+def test_p_taught_clip_draws_the_clips_with_teacher_pairs_that_often():
+    clips = [ClipRecord("A", f"m{i}", torch.randn(20, 22, 6), torch.randn(20, 3), source=f"real/a{i}.bvh")
+             for i in range(10)]
+    taught = ClipRecord("B", "m0", torch.randn(20, 22, 6), torch.randn(20, 3), source="teacher")
+    lib = MotionLibrary({"A": None, "B": None}, clips, teachers={("real/a0.bvh", "B"): taught})
+    names = lib.character_names
+    every = TrainWindows(lib, list(range(10)), names, names, window=5, p_same=0.0, length=400, seed=0,
+                         p_teacher=1.0, p_taught_clip=0.75)
+    share = sum(every[k]["has_gt"]
+                for k in range(400)) / 400
+    assert 0.7 < share < 0.85  # 0.75 + 0.25 / 10 of the items take the taught clip and its teacher target
+    plain = TrainWindows(lib, list(range(10)), names, names, window=5, p_same=0.0, length=400, seed=0, p_teacher=1.0)
+    assert sum(plain[k]["has_gt"] for k in range(400)) / 400 < 0.2
