@@ -9,6 +9,12 @@ description: >-
   once per pair on the target's distance grid, not approximated in a batch). Started from the bundled
   weights with the head zeroed (untrained it is Copy through the stage, which meets the held-out bar
   pooled); the teacher pairs as pretrained_teacher's (held-out characters and clips never used).
+  Measured (1,500 batches, 47 min on 2 threads, the last checkpoint; README "After the placement"):
+  on the 32 seen pairs it meets the bar pooled (penetration 0.73x Copy, contact error 0.51x, kept
+  0.423 vs 0.287, jitter 1.044x), the only variant that meets the penetration there; on the held-out
+  pairs it does not (0.80x, 0.93x, kept 0.403 vs 0.415; Copy through the stage 0.72x, 0.61x): it lowers
+  the stage's penetration on Mutant and raises it on Goblin_D_Shareyko, a correction for the twelve
+  bodies its teacher pairs land on. So not the bundled model.
 model:
   type: meshret_light_after_stage
   d_model: 64
