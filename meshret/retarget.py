@@ -318,6 +318,9 @@ class Retargeter:
                 opts = input_stage() if place_arms in (None, True) else dict(place_arms)
                 q_base = self._place_arms(m30, m30.rotations.clone(), root, bank, source, target, opts)
             q = self._network(m30.rotations, m30.root, bank, q_base=q_base)
+            guard = getattr(self.task.net, "output_guard_options", lambda: None)()
+            if guard and q_base is not None:  # the residual undone near contacts and where it sinks an arm
+                q = self._guard_to_base(m30, q, q_base, root, bank, target, guard)
             place_arms = False
         elif self.task is not None:
             q = self._network(m30.rotations, m30.root, bank)
@@ -363,6 +366,30 @@ class Retargeter:
         smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0)
         return place_arms(q[None], root[None], src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm),
                           opts, sdf=body_sdf(target), q_copy=m30.rotations[None])[0]
+
+
+    @torch.no_grad()
+    def _guard_to_base(self, m30: Motion, q, q_base, root, bank: CharacterBank, target, options: dict) -> torch.Tensor:
+        """(T, 22, 6) ``q`` through :func:`meshret.nets.after_stage.guard_to_base` towards ``q_base``."""
+        from .body_sdf import body_sdf
+        from .nets.after_stage import BaseGuardOptions, guard_to_base
+        from .nets.arm_placement import every_nth_frame
+        from .registry import SENSOR_LAYOUTS
+        from .sensors import pose_sensors
+        from .sensors.samples import stack_samples
+        from .skeleton import CANONICAL_PARENTS
+
+        opts = BaseGuardOptions(**options)
+        layout = self.layout if not isinstance(self.layout, str) else SENSOR_LAYOUTS.build(self.layout)
+        src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+        idx = every_nth_frame(m30.num_frames, opts.stride)
+        posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(m30.rotations[idx][None]),
+                                 m30.root[idx][None], src["offsets"], CANONICAL_PARENTS)
+        smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0) if opts.sink_guard is not None \
+            else None
+        return guard_to_base(q[None], q_base[None], root[None], src, tgt, posed_src, layout, opts,
+                             None if smp is None else (smp.rows, smp.weights, smp.n_arm),
+                             body_sdf(target) if smp is not None else None)[0]
 
 
 def write_motion(path, motion: Motion, character) -> Path:

@@ -122,3 +122,108 @@ def test_the_recipe_must_name_the_placement_before_and_none_after():
         AfterStageLightRetargeterNet(input_placement={"push": False}, output_placement={"push": False})
     with pytest.raises(ConfigError, match="model.input_placement"):
         AfterStageLightRetargeterNet(input_placement={"no_such_option": 1})
+
+
+def _guard_inputs(library, frames=30):
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.nets.arm_placement import every_nth_frame
+    from meshret.registry import SENSOR_LAYOUTS
+    from meshret.rotations import rotation_6d_to_matrix
+    from meshret.sensors import pose_sensors
+    from meshret.sensors.samples import stack_samples
+    from meshret.skeleton import CANONICAL_PARENTS
+
+    motion, source, target = _contact_clip(library, frames)
+    layout = SENSOR_LAYOUTS.build("paper")
+    bank = CharacterBank.from_characters([source, target], layout)
+    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+    idx = every_nth_frame(frames, 3)
+    posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(motion.rotations[idx][None]),
+                             motion.root[idx][None], src["offsets"], CANONICAL_PARENTS)
+    smp = stack_samples([target], n_arm=64, n_body=256, seed=0)
+    return motion, src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm), body_sdf(target)
+
+
+def _shares(out, q, base):
+    """Per frame and arm joint, s with out - q = s (base - q) (None where base = q)."""
+    d, e = (out - q)[0], (base - q)[0]
+    return (d * e).sum(-1) / (e * e).sum(-1).clamp(min=1e-12), d
+
+
+def test_guard_near_contacts_undoes_the_residual_as_the_source_hands_touch(tiny_library):
+    from meshret.nets.after_stage import BaseGuardOptions, guard_to_base
+    from meshret.skeleton import JOINT_INDEX
+
+    torch.set_num_threads(1)
+    motion, src, tgt, posed_src, layout, samples, sdf = _guard_inputs(tiny_library)
+    base = motion.rotations[None]
+    q = base.clone()
+    arms = [JOINT_INDEX[j] for j in ARMS]
+    q[:, :, arms, :3] += 0.1  # a residual on the arms only
+    root = motion.root[None]
+    off = guard_to_base(q, base, root, src, tgt, posed_src, layout, BaseGuardOptions(near_contacts=0.0, sink_guard=None))
+    assert torch.equal(off, q)
+    out = guard_to_base(q, base, root, src, tgt, posed_src, layout, BaseGuardOptions(near_contacts=1.0, sink_guard=None))
+    s, d = _shares(out, q, base)
+    others = [j for j in range(22) if j not in arms]
+    assert torch.equal(out[0][:, others], q[0][:, others])
+    torch.testing.assert_close(d[:, arms], s[:, arms, None] * (base - q)[0][:, arms])  # on the way to the base
+    assert s[:, arms].min() >= -1e-6 and s[:, arms].max() <= 1 + 1e-6
+    assert s[:, arms].max() > 0.5  # the hand-on-chest clip touches: the residual is largely undone there
+    unchanged = guard_to_base(base, base, root, src, tgt, posed_src, layout, BaseGuardOptions())
+    assert torch.equal(unchanged, base)  # a residual of zero stays zero, bit for bit
+
+
+def test_sink_guard_puts_an_arm_driven_into_the_body_back_to_the_placed_one():
+    """The placed pose the T-pose (arms out), the network's output the left upper arm swung into the
+    torso: the guard puts the left arm back to the placed one and leaves the right arm as it came."""
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.nets.after_stage import BaseGuardOptions, guard_to_base
+    from meshret.procedural.bodies import make_character
+    from meshret.registry import SENSOR_LAYOUTS
+    from meshret.rotations import rotation_6d_to_matrix
+    from meshret.sensors import pose_sensors
+    from meshret.sensors.samples import stack_samples
+    from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+    from tests.nets.test_arm_placement import _sunk_left_arm
+
+    torch.set_num_threads(1)
+    target = make_character("obese", seed=1)
+    layout = SENSOR_LAYOUTS.build("paper")
+    bank = CharacterBank.from_characters([target, target], layout)
+    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+    q_sunk, q_out, root = _sunk_left_arm(target, frames=10)
+    q_sunk = q_sunk.clone()
+    right = [JOINT_INDEX[j] for j in ARMS[4:]]
+    q_sunk[:, :, right, :3] += 0.05  # a small residual on the right arm, outside the body
+    posed_src = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q_out[:, ::3]),
+                             root[:, ::3], src["offsets"], CANONICAL_PARENTS)
+    smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
+    out = guard_to_base(q_sunk, q_out, root, src, tgt, posed_src, layout,
+                        BaseGuardOptions(near_contacts=0.0, sink_guard=0.1, sigma=0.0),
+                        (smp.rows, smp.weights, smp.n_arm), body_sdf(target))
+    left = [JOINT_INDEX[j] for j in ARMS[:4]]
+    torch.testing.assert_close(out[:, :, left], q_out[:, :, left])  # back to the placed arm
+    torch.testing.assert_close(out[:, :, right], q_sunk[:, :, right])  # untouched: it sinks no deeper
+    unguarded = guard_to_base(q_sunk, q_out, root, src, tgt, posed_src, layout,
+                              BaseGuardOptions(near_contacts=0.0, sink_guard=None), None, None)
+    assert torch.equal(unguarded, q_sunk)
+
+
+def test_untrained_with_its_guard_it_is_still_copy_through_the_placement(tiny_library):
+    from meshret.retarget import Retargeter
+
+    torch.set_num_threads(1)
+    motion, source, target = _contact_clip(tiny_library)
+    from meshret.task import MeshRetTask
+
+    task = MeshRetTask(to_plain(load_recipe("pretrained_after_stage",
+                                            TINY + ["+model.output_guard={near_contacts: 1.0, sink_guard: 2.0}"])))
+    assert task.net.output_guard_options()["sink_guard"] == 2.0
+    out = Retargeter(task).retarget(motion, source, target)
+    placed = Retargeter.copy().retarget(motion, source, target, place_arms=task.net.input_placement_options())
+    torch.testing.assert_close(out.rotations, placed.rotations, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ConfigError, match="model.output_guard"):
+        MeshRetTask(to_plain(load_recipe("pretrained_after_stage", TINY + ["+model.output_guard={nope: 1}"])))
