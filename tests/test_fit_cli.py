@@ -102,3 +102,29 @@ def test_init_weights_starts_a_new_run_from_earlier_weights(tiny_data_root, tmp_
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     assert bad.returncode == 2 and "init_weights:" in bad.stderr and "does not fit" in bad.stderr
     assert "Traceback" not in bad.stderr and not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow
+def test_a_checkpoint_of_the_network_after_the_placement_retargets_through_the_cli(recipe_fits, tmp_path):
+    """``meshret retarget --ckpt`` a ``pretrained_after_stage`` run: the placement on Copy, then the network
+    (meshret.retarget): the hips and legs stay Copy's, the arms are placed (not Copy's)."""
+    import meshret
+    from meshret.skeleton import JOINT_INDEX
+
+    if not (SHARED_DATA / "mixamo").exists():
+        pytest.skip("needs ../shared/data/mixamo")
+    run = next((recipe_fits["pretrained_after_stage"][0] / "runs").iterdir())
+    files = ["--motion", str(SHARED_DATA / "mixamo" / "motions" / "Mousey" / "Angry.bvh"),
+             "--source", str(SHARED_DATA / "mixamo" / "characters" / "Mousey.npz"),
+             "--target", str(SHARED_DATA / "mixamo" / "characters" / "Warrok_W_Kurniawan.npz")]
+    outs = {}
+    for name, ckpt in (("model", run / "checkpoints" / "last.ckpt"), ("copy", "none")):
+        outs[name] = tmp_path / f"{name}.bvh"
+        proc = run_cli(["retarget", "--ckpt", str(ckpt), *files, "--out", str(outs[name])], tmp_path, tmp_path)
+        assert outs[name].exists(), proc.stderr[-2000:]
+    model, copy = (meshret.load_motion(outs[k]) for k in ("model", "copy"))
+    assert model.num_frames == copy.num_frames >= 1150
+    legs = [JOINT_INDEX[j] for j in ("Hips", "Spine", "LeftUpLeg", "RightLeg")]
+    arms = [JOINT_INDEX[j] for j in ("LeftArm", "RightForeArm")]
+    assert (model.rotations[:, legs] - copy.rotations[:, legs]).abs().max() < 1e-3
+    assert (model.rotations[:, arms] - copy.rotations[:, arms]).abs().max() > 1e-2

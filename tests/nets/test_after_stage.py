@@ -16,10 +16,10 @@ ARMS = ("LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand", "RightShoulder", "
 
 
 def _contact_clip(library, frames=45):
-    clip = next(c for c in library.clips if c.motion == "hand_on_chest_00")
-    source = library.characters[clip.character]
-    target = next(c for n, c in library.characters.items() if n != clip.character)
-    m = Motion(clip.root, clip.rotations, clip.fps).resample(30.0)
+    """The placed network's test clip (a hand on the chest) cut to its first ``frames``."""
+    from tests.nets.test_placed import _contact_clip as whole_clip
+
+    m, source, target = whole_clip(library)
     return Motion(m.root[:frames], m.rotations[:frames], 30.0, list(m.joint_names)), source, target
 
 
