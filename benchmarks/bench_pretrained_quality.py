@@ -74,7 +74,8 @@ def pooled_line(rows: list[dict], name: str) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ckpt", default="pretrained", help="checkpoint, or 'pretrained' for the bundled weights")
-    p.add_argument("--targets", nargs="+", default=["Mutant", "Goblin_D_Shareyko"])
+    p.add_argument("--targets", nargs="+", default=["Mutant", "Goblin_D_Shareyko"],
+                   help="Mixamo character names (mixamo/characters/NAME.npz) or character files (.glb, .gltf, .npz)")
     p.add_argument("--clips", nargs="+", default=["Angry", "Gangnam Style", "Salsa Dancing"])
     p.add_argument("--performers", nargs="+", default=["Mousey", "Sporty_Granny"])
     p.add_argument("--threads", type=int, default=2)
@@ -121,7 +122,9 @@ def main(argv=None) -> int:
 
     def character(name):
         if name not in chars:
-            chars[name] = meshret.load_character(mix / "characters" / f"{name}.npz")
+            as_file = Path(name)
+            chars[name] = meshret.load_character(
+                as_file if as_file.suffix in (".glb", ".gltf", ".npz") else mix / "characters" / f"{name}.npz")
         return chars[name]
 
     unpaired = sorted(Path(args.unpaired).glob("*.bvh")) if args.unpaired else None
@@ -144,6 +147,7 @@ def main(argv=None) -> int:
             src_posed = _pose(src, m, geometry, 2)
             for tname in args.targets:
                 tgt = character(tname)
+                tlabel = Path(tname).stem
                 out = {}
                 out["Copy"] = copy.retarget(m, src, tgt)
                 seconds = {}
@@ -175,7 +179,7 @@ def main(argv=None) -> int:
                         out["Copy+place+refine"] = copy.retarget(m, src, tgt, refine=args.refine, progress=False,
                                                                  place_arms=True)
                         seconds["Copy+place+refine"] = time.perf_counter() - t5
-                row = {"performer": perf, "clip": clip, "target": tname, "frames": m.num_frames, "seconds": seconds}
+                row = {"performer": perf, "clip": clip, "target": tlabel, "frames": m.num_frames, "seconds": seconds}
                 for name, motion in out.items():
                     posed = _pose(tgt, motion, geometry, 2)
                     from meshret.metrics import contact_error
@@ -199,7 +203,7 @@ def main(argv=None) -> int:
                               "kept": o["kept"] >= c["kept"], "jitter": o["jitter"] <= 1.05 * c["jitter"],
                               "hand_cos": o["hand_cos"] >= c["hand_cos"] - 0.01, "torso": o["torso_deg"] <= 10.0}
                     row["pass"][name] = checks
-                    print(f"{perf:>13} {clip:>14} -> {tname:<18} {name:<11} pen {c['penetration']:5.1f} -> "
+                    print(f"{perf:>13} {clip:>14} -> {tlabel:<18} {name:<11} pen {c['penetration']:5.1f} -> "
                           f"{o['penetration']:5.1f} % ({o['penetration'] / max(c['penetration'], 1e-9):.2f}x)  cerr "
                           f"{c['contact_error']:.3f} -> {o['contact_error']:.3f} "
                           f"({o['contact_error'] / max(c['contact_error'], 1e-9):.2f}x)  kept {c['kept']:.2f} -> "

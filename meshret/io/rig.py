@@ -9,6 +9,13 @@ and its offset is the world-space difference of rest joint positions. A rig whos
 rotations (glTF bind poses) is handled by expressing every pose as the world rotation *relative to
 rest*, ``R'_j = R_j(t) · R_j(rest)ᵀ``, which is exactly the rotation of the skinning matrix
 ``G_j(t) · B_j⁻¹``; skinning is therefore unchanged by the conversion.
+
+The canonical frame also *faces +Z* (Mixamo's convention, which Copy and every clip assume: a clip's
+"left arm down" is a turn about Z that sends +X to -Y). A rig whose rest pose faces another horizontal
+axis (three.js' ``Soldier.glb`` faces -Z) is turned about Y by the quarter turn :func:`rig_facing`
+finds, on the way in (rest positions, poses, the mesh: :func:`face_forward`) and back on the way out
+(:func:`rig_locals_from_canonical`), so a written file overlays the file it came from. Only whole
+quarter turns: a rig a few degrees off +Z (the shared Mixamo characters) is left exactly as it is.
 """
 
 from __future__ import annotations
@@ -76,13 +83,53 @@ def _plain(x):
     return x
 
 
-def canonical_rest_positions(rig: SourceRig, jmap: JointMap) -> np.ndarray:
-    """(22, 3) float64 rest positions of the canonical joints (synthesised ones by :mod:`meshret.joint_map`'s rules)."""
+def facing_direction(rest_positions: np.ndarray) -> np.ndarray:
+    """Horizontal facing direction (3,) of a canonical rest pose: ``left × up`` (+Z for Mixamo, -Z for Soldier.glb).
+
+    ``left`` is the mean of LeftUpLeg/LeftArm minus RightUpLeg/RightArm (Y up, right handed); falls back
+    to +Z when it is vertical or zero.
+    """
+    from ..skeleton import JOINT_INDEX
+
+    p = np.asarray(rest_positions, dtype=np.float64)
+    left = (p[JOINT_INDEX["LeftUpLeg"]] + p[JOINT_INDEX["LeftArm"]] - p[JOINT_INDEX["RightUpLeg"]]
+            - p[JOINT_INDEX["RightArm"]])
+    f = np.cross(left, [0.0, 1.0, 0.0])
+    f[1] = 0.0
+    n = np.linalg.norm(f)
+    return f / n if n > 1e-6 else np.array([0.0, 0.0, 1.0])
+
+
+def _file_rest_positions(rig: SourceRig, jmap: JointMap) -> np.ndarray:
+    """(22, 3) canonical joints' rest positions in the file's own frame (synthesised ones as joint_map rules)."""
     pos = np.zeros((NUM_JOINTS, 3))
     for c, s in enumerate(jmap.source):
         if s is not None:
             pos[c] = rig.rest_global[s, :3, 3]
     return synthesise_rest_positions(pos, jmap.source)
+
+
+def rig_facing(rig: SourceRig, jmap: JointMap) -> np.ndarray:
+    """(3, 3) float64 turn about Y by a whole number of quarter turns taking +Z to the rig's rest facing.
+
+    The identity for a rig that faces +Z within 45°; ``diag(-1, 1, -1)`` for one that faces -Z. The
+    canonical frame is the file's frame turned by its transpose (``p_canonical = Fᵀ p_file``).
+    """
+    f = facing_direction(_file_rest_positions(rig, jmap))
+    quarter = int(np.round(np.arctan2(f[0], f[2]) / (np.pi / 2))) % 4
+    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter]
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=np.float64)
+
+
+def face_forward(points: np.ndarray, rig: SourceRig, jmap: JointMap) -> np.ndarray:
+    """(..., 3) points of the file's frame (a mesh's rest vertices, cm) in the canonical, +Z facing frame."""
+    return np.asarray(points, dtype=np.float64) @ rig_facing(rig, jmap)
+
+
+def canonical_rest_positions(rig: SourceRig, jmap: JointMap) -> np.ndarray:
+    """(22, 3) float64 rest positions of the canonical joints, facing +Z (synthesised ones by
+    :mod:`meshret.joint_map`'s rules)."""
+    return face_forward(_file_rest_positions(rig, jmap), rig, jmap)
 
 
 def canonical_skeleton_from_rig(rig: SourceRig, jmap: JointMap) -> Skeleton:
@@ -123,6 +170,10 @@ def canonical_pose_from_globals(global_tf: np.ndarray, rig: SourceRig, jmap: Joi
             local[:, c] = np.swapaxes(world[:, p], -1, -2) @ world[:, c]
     local = nearest_rotation_np(local)
     root = global_tf[:, jmap.source[0], :3, 3].copy()
+    F = rig_facing(rig, jmap)
+    if not np.array_equal(F, np.eye(3)):  # the same motion seen in the +Z facing frame: Fᵀ · R · F, Fᵀ · p
+        local = F.T @ local @ F
+        root = root @ F
     return local, root
 
 
@@ -148,6 +199,10 @@ def rig_locals_from_canonical(rotations: np.ndarray, root: np.ndarray, offsets: 
         else:
             world[:, c] = world[:, p] @ rotations[:, c]
             pos[:, c] = pos[:, p] + world[:, p] @ offsets[c]
+    F = rig_facing(rig, jmap)
+    if not np.array_equal(F, np.eye(3)):  # back to the file's own facing: F · R · Fᵀ, F · p
+        world = F @ world @ F.T
+        pos = pos @ F.T
     canon_of = {s: c for c, s in enumerate(jmap.source) if s is not None}
     rest_local = rig.rest_local
     J = len(rig.names)

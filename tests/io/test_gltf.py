@@ -17,6 +17,7 @@ from meshret.io.gltf import (
     read_gltf_skin, rigid_cm, sample_gltf_animation, slerp,
 )
 from meshret.io.gltf_write import write_gltf_animation
+from meshret.io.rig import rig_facing
 from meshret.kinematics import forward_kinematics, skin, skinning_transforms
 from meshret.motion import Motion
 from meshret.skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS, canonical_skeleton
@@ -153,7 +154,10 @@ def test_soldier_walk_canonical_skinning_is_exact(soldier, soldier_walk):
             raw_j.append(rows[J])
             raw_w.append(W)
     posed = np.concatenate(posed, 1)
-    canon = _canonical_skinning(soldier, soldier_walk)
+    # the canonical frame faces +Z, Soldier.glb faces -Z: the canonical skinning turned back to the file's frame
+    to_file = rig_facing(soldier.rig, soldier.joint_map)
+    assert np.allclose(to_file, np.diag([-1.0, 1.0, -1.0]))
+    canon = _canonical_skinning(soldier, soldier_walk) @ to_file.T
     assert posed.shape == canon.shape
     # vertices bound only to canonical joints: exact
     mapped = set(soldier.joint_map.source)
@@ -169,7 +173,7 @@ def test_soldier_walk_canonical_skinning_is_exact(soldier, soldier_walk):
     A_rigid = A[:, [jm.source[jm.fold[j]] for j in range(len(nodes))]]
     with pytest.warns(UserWarning, match="weight sums"):
         wr = read_gltf_skin(path).weights
-    vh = np.concatenate([soldier.vertices.double().numpy(), np.ones((soldier.num_vertices, 1))], 1)
+    vh = np.concatenate([soldier.vertices.double().numpy() @ to_file.T, np.ones((soldier.num_vertices, 1))], 1)
     assert np.abs(np.einsum("tjab,vb,vj->tva", A_rigid, vh, wr, optimize=True)[..., :3] - canon).max() < 1e-3
     # and the rig (all joints, unfolded weights, cm) reproduces the file everywhere
     assert np.abs(np.einsum("tjab,vb,vj->tva", A, vh, wr, optimize=True)[..., :3] - posed).max() < 1e-3
@@ -189,6 +193,8 @@ def test_round_trip_soldier_walk(tmp_path, soldier, soldier_walk):
     _, p1 = forward_kinematics(m.matrices(), m.root, ch.skeleton.offsets, ch.skeleton.parents)
     assert (p0 - p1).abs().max() < 1e-3
     assert (ch.vertices - soldier.vertices).abs().max() < 1e-3
+    # written in the file's own frame: it still faces -Z, as Soldier.glb does
+    assert np.allclose(rig_facing(ch.rig, ch.joint_map), np.diag([-1.0, 1.0, -1.0]))
     g = pygltflib.GLTF2().load(str(out))
     assert len(g.animations) == 1
     T, fps = soldier_walk.num_frames, soldier_walk.fps

@@ -30,7 +30,7 @@ from ...atomic import atomic_write
 from ...errors import FileFormatError, InvalidValueError
 from ...rotations import continuous_quaternions_np, matrix_to_quaternion_np, nearest_rotation_np
 from ...skeleton import CANONICAL_JOINTS, CANONICAL_PARENTS
-from ..rig import rig_locals_from_canonical
+from ..rig import rig_facing, rig_locals_from_canonical
 
 __all__ = ["write_gltf_animation", "M_PER_CM"]
 
@@ -145,6 +145,7 @@ def write_gltf_animation(path, character, motion, *, name: str | None = None) ->
         local = rig_locals_from_canonical(rotations, root, offsets, rig, jmap)
         rest_local = rig.rest_local
         weights = _canonical_rig_weights(weights_c, jmap, len(names))
+        to_file = rig_facing(rig, jmap)
     else:
         names, parents = list(CANONICAL_JOINTS), list(CANONICAL_PARENTS)
         J = len(names)
@@ -158,11 +159,13 @@ def write_gltf_animation(path, character, motion, *, name: str | None = None) ->
         local[:, :, :3, 3] = offsets
         local[:, 0, :3, 3] = root
         weights = weights_c
+        to_file = np.eye(3)
     J = len(names)
     if not np.isfinite(local).all():
         raise InvalidValueError(f"{motion.source or motion.name}: the posed rig holds NaN or infinite values")
 
     verts = character.vertices.detach().double().cpu().numpy()
+    verts = verts @ to_file.T  # the mesh in the rig's own frame (facing as the file did), as its bind matrices are
     faces = character.faces.detach().cpu().numpy().astype(np.uint32)
     normals = _vertex_normals(verts, faces.astype(np.int64))
     jidx, jw = _top4(weights)
