@@ -103,6 +103,12 @@ class PlacementOptions:
     #: back towards Copy's, fully where the excess reaches this much (linearly up to it, low-passed): the
     #: stage never sinks an arm much further into the body than Copy does (needs ``q_copy`` and the grid)
     sink_guard: float | None = None
+    #: share in (0, 1], or None (off): as ``sink_guard``, reading the share of each side's arm samples
+    #: inside the body (what the penetration metric counts) instead of their mean depth: where the placed
+    #: arm has more of its samples inside than Copy's, it goes back towards Copy's, fully where the excess
+    #: reaches this share. The mean depth misses a thin arm laid shallowly along a body (4 % of its
+    #: samples 1 cm deep move the mean by 0.04 cm); the share does not (needs ``q_copy`` and the grid)
+    sink_share_guard: float | None = None
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -457,8 +463,10 @@ def arms_toward_copy(q, q_copy, share):
     return torch.lerp(q, q_copy, weight)
 
 
-def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest) -> torch.Tensor:
-    """(B, T, 2) each side's mean depth (cm, 0 outside) of the arm samples inside the target's body.
+def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, inside_share: bool = False
+                    ) -> torch.Tensor:
+    """(B, T, 2) each side's mean depth (cm, 0 outside) of the arm samples inside the target's body; with
+    ``inside_share``, the share of those samples inside it instead (0 to 1).
 
     Args:
         R: (B, T, 22, 3, 3) local rotations; root: (B, T, 3) cm; tgt: the target's bank entries (B = 1);
@@ -476,6 +484,8 @@ def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, res
         return sdf.push_depths(posed[0, :, :, 0], A_R[0], A_t[0], 0.0)[0]  # (b - a, n_arm)
 
     depth = torch.cat(map_frame_ranges(depths, R.shape[1]), 0)
+    if inside_share:
+        depth = (depth > 0).to(depth.dtype)
     side = torch.stack([(seg // 2) == i for i in range(len(SIDES))], 0).to(depth.dtype)  # (2, n_arm)
     return (depth @ side.T / side.sum(-1).clamp(min=1.0))[None]
 
@@ -609,12 +619,15 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         moves = (wrist, elbow, contact, alpha[..., None])
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
             R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves)), T), 1)
-    if opts.sink_guard is not None and q_copy is not None and seg is not None and rest is not None:
+    guards = [(g, by_share) for g, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True)) if g is not None]
+    if guards and q_copy is not None and seg is not None and rest is not None:
         R_copy = rotation_6d_to_matrix(q_copy)
         on = (lambda x: x[:, idx]) if strided else (lambda x: x)
-        excess = (arm_sink_depths(on(R), on(root), tgt, rows, weights, n_arm, seg, sdf, rest)
-                  - arm_sink_depths(on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest))
-        share = (excess / max(float(opts.sink_guard), 1e-6)).clamp(0.0, 1.0)  # (B, T', 2)
+        share = 0.0
+        for limit, by_share in guards:  # the stronger of the two guards, per side and frame
+            excess = (arm_sink_depths(on(R), on(root), tgt, rows, weights, n_arm, seg, sdf, rest, by_share)
+                      - arm_sink_depths(on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest, by_share))
+            share = torch.maximum(torch.as_tensor(share), (excess / max(float(limit), 1e-6)).clamp(0.0, 1.0))  # (B, T', 2)
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         return matrix_to_6d(rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share)))
     return matrix_to_6d(R)

@@ -591,12 +591,19 @@ def test_arm_sink_depths_read_each_side_alone_and_are_zero_with_the_arms_out():
     inside = (-sdf.query(posed[0, :, :, 0], A_R[0], A_t[0])).clamp(min=0)  # (T, P) cm, the grid read directly
     left = (seg // 2) == 0
     assert torch.allclose(sunk[0, :, 0], inside[:, left].mean(-1), atol=1e-4)
+    # and with inside_share, the share of those samples the grid puts inside (what the penetration counts)
+    share = arm_sink_depths(rotation_6d_to_matrix(q_sunk), root, tgt, smp.rows, smp.weights, smp.n_arm, seg, sdf, rest,
+                            inside_share=True)
+    assert torch.allclose(share[0, :, 0], (inside[:, left] > 0).float().mean(-1), atol=1e-6)
+    assert (share[0, :, 0] > 0.2).all() and torch.equal(share[..., 1], torch.zeros_like(share[..., 1]))
 
 
-def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other():
+@pytest.mark.parametrize("guard", [{"sink_guard": 0.1}, {"sink_share_guard": 0.05}])
+def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other(guard):
     """An incoming left arm swung into the torso, Copy's arms out (the T-pose), the stage's own moves
-    off (no contacts, a vanishing push-out): with ``sink_guard`` the left arm is Copy's again and the
-    right arm is the incoming one; without it the left arm stays in the body."""
+    off (no contacts, a vanishing push-out): with ``sink_guard`` (mean depth) or ``sink_share_guard``
+    (share of samples inside) the left arm is Copy's again and the right arm is the incoming one; without
+    it the left arm stays in the body."""
     from meshret.bank import CharacterBank
     from meshret.body_sdf import body_sdf
     from meshret.procedural.bodies import make_character
@@ -613,7 +620,7 @@ def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_o
     smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
     args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
     still = dict(contact=False, passes=1, max_push=1e-9, stride=1)
-    guarded = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still, sink_guard=0.1),
+    guarded = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still, **guard),
                          sdf=body_sdf(target), q_copy=q_copy)
     plain = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still), sdf=body_sdf(target),
                        q_copy=q_copy)
