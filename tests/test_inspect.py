@@ -25,6 +25,9 @@ def test_inspect_names_the_mapping(parts):
         assert "LeftForeArm" in text and "<-" in text
     if parts[-1].endswith(".glb"):
         assert "Walk" in text and "animations: 4" in text
+        assert "facing: -Z in the file (read turned 180° about Y to face +Z)" in text  # Soldier.glb faces -Z
+    elif parts[-1] != "SimpleSkinning.gltf":
+        assert "facing: +Z" in text
     if parts[-1].endswith(".bvh"):
         assert "frames at" in text
 

@@ -37,6 +37,7 @@ def _mapping_lines(jmap) -> list[str]:
 def describe(path, mapping=None) -> str:
     """A human-readable description of a supported file."""
     from .. import io
+    from ..io.rig import facing_line
 
     path = Path(path)
     ext = path.suffix.lower()
@@ -59,6 +60,8 @@ def describe(path, mapping=None) -> str:
         else:
             out.append(f"vertices: {ch.num_vertices}, faces: {int(ch.faces.shape[0])}")
             out.append(f"height: {ch.height:.1f} cm, arm radius: {ch.arm_radius:.2f} cm")
+            if ch.joint_map is not None and ch.rig is not None:
+                out.append(facing_line(ch.rig, ch.joint_map))
             if ch.joint_map is not None:
                 out += _mapping_lines(ch.joint_map)
     if ext in (".glb", ".gltf"):
@@ -77,6 +80,8 @@ def describe(path, mapping=None) -> str:
                        f"({motion.duration:.2f} s)")
             jmap = getattr(motion, "joint_map", None)
             if jmap is not None and ext == ".bvh":
+                if getattr(motion, "rig", None) is not None:
+                    out.append(facing_line(motion.rig, jmap))
                 out += _mapping_lines(jmap)
     return "\n".join(out)
 

@@ -121,6 +121,16 @@ def rig_facing(rig: SourceRig, jmap: JointMap) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=np.float64)
 
 
+def facing_line(rig: SourceRig, jmap: JointMap) -> str:
+    """``facing: +Z`` or, for a turned rig, e.g. ``facing: -Z in the file (read turned 180° about Y to face +Z)``."""
+    F = rig_facing(rig, jmap)
+    if np.array_equal(F, np.eye(3)):
+        return "facing: +Z"
+    axis = {(0, 1): "+X", (-1, 0): "-Z", (0, -1): "-X"}[(int(F[0, 0]), int(F[0, 2]))]
+    degrees = {"+X": 90, "-Z": 180, "-X": 270}[axis]
+    return f"facing: {axis} in the file (read turned {degrees}° about Y to face +Z)"
+
+
 def face_forward(points: np.ndarray, rig: SourceRig, jmap: JointMap) -> np.ndarray:
     """(..., 3) points of the file's frame (a mesh's rest vertices, cm) in the canonical, +Z facing frame."""
     return np.asarray(points, dtype=np.float64) @ rig_facing(rig, jmap)

@@ -13,7 +13,7 @@ import torch
 
 import meshret
 from meshret.io.rig import SourceRig, canonical_pose_from_globals, canonical_skeleton_from_rig, rig_facing, rig_fk
-from meshret.io.rig import rig_locals_from_canonical
+from meshret.io.rig import facing_line, rig_locals_from_canonical
 from meshret.joint_map import map_joints
 from meshret.kinematics import forward_kinematics
 from meshret.procedural.bodies import make_character
@@ -45,6 +45,9 @@ def test_a_turned_rig_reads_as_the_unturned_canonical_skeleton_and_motion(quarte
     rig = SourceRig(CANONICAL_JOINTS, CANONICAL_PARENTS, rest, {"format": "test"})
     jmap = map_joints(CANONICAL_JOINTS, CANONICAL_PARENTS, warn=False)
     assert np.allclose(rig_facing(rig, jmap), F, atol=1e-12)
+    assert facing_line(rig, jmap) == ["facing: +Z", "facing: +X in the file (read turned 90° about Y to face +Z)",
+                                      "facing: -Z in the file (read turned 180° about Y to face +Z)",
+                                      "facing: -X in the file (read turned 270° about Y to face +Z)"][quarter]
     skeleton = canonical_skeleton_from_rig(rig, jmap)
     assert torch.allclose(skeleton.offsets.double(), offsets, atol=1e-4)
 
