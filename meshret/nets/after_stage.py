@@ -66,8 +66,8 @@ def guard_to_base(q, q_base, root, src: dict, tgt: dict, posed_src, layout, opts
     from ..rotations import rotation_6d_to_matrix
     from ..sensors.fk import rest_positions_from_offsets
     from ..skeleton import CANONICAL_PARENTS
-    from .arm_placement import (arm_sample_segments, arm_sink_depths, arms_toward_copy, every_nth_frame,
-                                gaussian_smooth, hand_sensor_sides, interpolate_frames, source_contacts)
+    from .arm_placement import (arm_sample_segments, arms_toward_copy, every_nth_frame, gaussian_smooth,
+                                hand_sensor_sides, interpolate_frames, sink_back_share, source_contacts)
 
     T = q.shape[1]
     idx = every_nth_frame(T, opts.stride)
@@ -85,11 +85,9 @@ def guard_to_base(q, q_base, root, src: dict, tgt: dict, posed_src, layout, opts
         rows, weights, n_arm = samples
         seg, _ = arm_sample_segments(weights[0], rows[0], tgt["offsets"][0], n_arm)
         rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
-        depth = lambda x: arm_sink_depths(rotation_6d_to_matrix(x[:, idx]), root[:, idx], tgt, rows, weights,  # noqa: E731
-                                          n_arm, seg, sdf, rest)
-        excess = depth(q) - depth(q_base)
-        q = arms_toward_copy(q, q_base, over_clip((excess / max(float(opts.sink_guard), 1e-6)).clamp(0.0, 1.0))
-                             .clamp(0.0, 1.0))
+        share = sink_back_share(rotation_6d_to_matrix(q[:, idx]), rotation_6d_to_matrix(q_base[:, idx]), root[:, idx],
+                                tgt, rows, weights, n_arm, seg, sdf, rest, opts.sink_guard)
+        q = arms_toward_copy(q, q_base, over_clip(share).clamp(0.0, 1.0))
     return q
 
 

@@ -490,6 +490,17 @@ def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, res
     return (depth @ side.T / side.sum(-1).clamp(min=1.0))[None]
 
 
+def sink_back_share(R, R_ref, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, limit: float,
+                    inside_share: bool = False) -> torch.Tensor:
+    """(B, T, 2) in [0, 1]: how far each side's arm goes back to ``R_ref``'s, the excess of its
+    :func:`arm_sink_depths` (cm, or with ``inside_share`` the share of samples inside) over ``R_ref``'s,
+    divided by ``limit`` (1 at and beyond it, 0 where ``R`` sinks no deeper). Arguments as
+    :func:`arm_sink_depths`; ``R`` and ``R_ref`` (B, T, 22, 3, 3) on the same frames as ``root``."""
+    excess = (arm_sink_depths(R, root, tgt, rows, weights, n_arm, seg, sdf, rest, inside_share)
+              - arm_sink_depths(R_ref, root, tgt, rows, weights, n_arm, seg, sdf, rest, inside_share))
+    return (excess / max(float(limit), 1e-6)).clamp(0.0, 1.0)
+
+
 def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: PlacementOptions | None = None,
                sdf=None, q_copy=None):
     """The network's rotations with the arms placed (see the module docstring).
@@ -619,15 +630,14 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         moves = (wrist, elbow, contact, alpha[..., None])
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
             R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves)), T), 1)
-    guards = [(g, by_share) for g, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True)) if g is not None]
+    guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
+              if limit is not None]
     if guards and q_copy is not None and seg is not None and rest is not None:
         R_copy = rotation_6d_to_matrix(q_copy)
         on = (lambda x: x[:, idx]) if strided else (lambda x: x)
-        share = 0.0
-        for limit, by_share in guards:  # the stronger of the two guards, per side and frame
-            excess = (arm_sink_depths(on(R), on(root), tgt, rows, weights, n_arm, seg, sdf, rest, by_share)
-                      - arm_sink_depths(on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest, by_share))
-            share = torch.maximum(torch.as_tensor(share), (excess / max(float(limit), 1e-6)).clamp(0.0, 1.0))  # (B, T', 2)
+        # (B, T', 2): the stronger of the guards set, per side and frame
+        share = torch.stack([sink_back_share(on(R), on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest,
+                                             limit, by_share) for limit, by_share in guards]).amax(0)
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         return matrix_to_6d(rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share)))
     return matrix_to_6d(R)

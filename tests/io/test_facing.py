@@ -31,7 +31,8 @@ def turn_about_y(quarter: int) -> np.ndarray:
 def random_motion(T: int = 6, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     rotations = rotation_6d_to_matrix(torch.randn(T, 22, 6, generator=g, dtype=torch.float64))
-    root = torch.tensor([0.0, 95.0, 0.0], dtype=torch.float64) + 20 * torch.randn(T, 3, generator=g, dtype=torch.float64)
+    root = torch.tensor([0.0, 95.0, 0.0], dtype=torch.float64)
+    root = root + 20 * torch.randn(T, 3, generator=g, dtype=torch.float64)
     return rotations, root
 
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from ...character import Character
 from ...joint_map import map_joints
 from ..rig import canonical_skeleton_from_rig, face_forward, facing_direction, fold_weights
@@ -33,7 +31,8 @@ def read_gltf_character(path, mapping=None, name: str | None = None) -> Characte
     folded /= folded.sum(1, keepdims=True)
     skeleton = canonical_skeleton_from_rig(rig, jmap)
     return Character(
-        name=name or path.stem, vertices=face_forward(skin.vertices, rig, jmap), faces=skin.faces, skeleton=skeleton, weights=folded,
+        name=name or path.stem, vertices=face_forward(skin.vertices, rig, jmap), faces=skin.faces,
+        skeleton=skeleton, weights=folded,
         forward=facing_direction(skeleton.rest_positions.double().numpy()), rig=rig, joint_map=jmap,
         source=str(path),
     )
