@@ -52,8 +52,11 @@ def test_inspect_cli_and_diagnosis(tmp_path):
 @needs_fbx
 @pytest.mark.parametrize("name", ["Clapping_Crowd.fbx", "SPY_T_MASTER_RIGED_spys.fbx"])
 def test_fbx_characters_load(name):
-    ch = meshret.load_character(shared_path("fbx", name))
+    """Both FBX characters come through Blender 10x off their declared unit: read person sized, with a warning."""
+    with pytest.warns(UserWarning, match=f"{name}: the figure is .* so it is read x10"):
+        ch = meshret.load_character(shared_path("fbx", name))
     assert ch.num_vertices > 100 and ch.joint_map is not None
+    assert 100 < float(ch.height) < 200  # spy 188.8 cm, crowd 108.3 cm (before: 18.9 and 1,083)
 
 
 @needs_fbx
@@ -61,6 +64,7 @@ def test_fbx_characters_load(name):
 def test_fbx_motions_load(name):
     m = meshret.load_motion(shared_path("fbx", name))
     assert m.num_frames > 10 and m.rotations.shape[1] == 22
+    assert 25 < float(m.root[:, 1].median()) < 100  # hips in cm: 71.8 (spy), 55.9 standing, 33.5 sitting (crowd)
 
 
 def test_fbx_without_bpy_is_a_clear_error(monkeypatch, tmp_path):

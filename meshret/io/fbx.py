@@ -12,12 +12,14 @@ The Python that has ``bpy`` is, in order: ``$MESHRET_BPY_PYTHON``, or the curren
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
 import subprocess
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 from ..errors import FileFormatError, OptionalDependencyError
@@ -79,13 +81,24 @@ def fbx_to_glb(path) -> Path:
     return out
 
 
+@contextlib.contextmanager
+def _warnings_naming(fbx: Path, glb: Path):
+    """Re-issue the glTF reader's warnings about the cached GLB under the FBX's own path."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for w in caught:
+        warnings.warn(str(w.message).replace(str(glb), str(fbx)), w.category, stacklevel=4)
+
+
 def read_fbx_character(path, mapping=None, **kwargs):
     """A skinned character from an FBX file (through Blender and the glTF reader)."""
     from .gltf import read_gltf_character
 
     glb = fbx_to_glb(path)
     try:
-        ch = read_gltf_character(glb, mapping=mapping, **kwargs)
+        with _warnings_naming(Path(path), glb):
+            ch = read_gltf_character(glb, mapping=mapping, **kwargs)
     except FileFormatError as exc:
         raise FileFormatError(path, exc.problem) from None
     ch.source = str(path)
@@ -99,7 +112,8 @@ def read_fbx_motion(path, mapping=None, fps=None, animation=None):
 
     glb = fbx_to_glb(path)
     try:
-        motion = read_gltf_motion(glb, mapping=mapping, fps=fps or 30.0, animation=animation)
+        with _warnings_naming(Path(path), glb):
+            motion = read_gltf_motion(glb, mapping=mapping, fps=fps or 30.0, animation=animation)
     except FileFormatError as exc:
         raise FileFormatError(path, exc.problem) from None
     motion.source = str(path)

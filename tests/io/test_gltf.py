@@ -312,3 +312,35 @@ def test_sampler_interpolation():
     doc.data[1] = np.repeat([[0.5], [0.0], [0.5], [0.5], [1.0], [0.5]], 3, axis=1)
     v = _sample_sampler(doc, Smp("CUBICSPLINE"), np.array([0.5, 1.5]), "translation", "test")
     np.testing.assert_allclose(v[:, 0], [0.25, 0.75])
+
+
+@pytest.mark.parametrize("extent, unit", [(1.8, 100.0), (180.0, 1.0), (0.6, 100.0), (25.0, 10.0), (10.8, 10.0),
+                                          (1800.0, 0.1), (0.018, 1e4)])
+def test_unit_for_extent_keeps_the_rule_for_people_and_moves_it_by_decades(extent, unit):
+    """The glTF rule (m, or cm past 20 units) when it reads a person; else the decade nearest 170 cm, noted."""
+    from meshret.io.gltf.rig import unit_for_extent
+
+    got, note = unit_for_extent(extent)
+    assert got == pytest.approx(unit)
+    assert (note is None) == (50 <= extent * (1.0 if extent > 20 else 100.0) <= 800)
+    if note:
+        assert f"x{unit:g}" in note and "cm" in note
+
+
+@pytest.mark.parametrize("file_scale", [10.0, 0.1])
+def test_a_figure_in_the_wrong_unit_reads_person_sized_with_a_warning(tmp_path, file_scale):
+    """The same figure under a root node scaled 10x (or 0.1x) reads back the same size, with a warning."""
+    ch, motion = _synthetic_character(), _random_motion(T=3)
+    out = write_gltf_animation(tmp_path / "syn.glb", ch, motion)
+    g = pygltflib.GLTF2().load(str(out))
+    roots = list(g.scenes[0].nodes)
+    g.nodes.append(pygltflib.Node(name="wrong_unit", scale=[file_scale] * 3, children=roots))
+    g.scenes[0].nodes = [len(g.nodes) - 1]
+    scaled = tmp_path / "scaled.glb"
+    g.save(str(scaled))
+    with pytest.warns(UserWarning, match=r"scaled\.glb: the figure is .* units across.*outside 50-800 cm"):
+        back = read_gltf_character(scaled)
+    assert (back.vertices - ch.vertices).abs().max() < 1e-3
+    with pytest.warns(UserWarning, match="outside 50-800 cm"):
+        m = read_gltf_motion(scaled, fps=24.0)
+    assert (m.root - torch.as_tensor(motion.root, dtype=m.root.dtype)).abs().max() < 1e-3

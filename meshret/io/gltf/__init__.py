@@ -32,7 +32,10 @@ Units (centimetres, Y up)
     (100) -- unless the file is clearly in centimetres already, which is decided by the extent of the
     bind-pose skinned mesh in world units (its largest bounding-box side; the joints' extent when
     there is no mesh): more than :data:`CM_THRESHOLD` (20) units means centimetres (no person is
-    20 m tall; few are 20 cm), and no scaling is done. Joint frames are made rigid: the (uniform)
+    20 m tall; few are 20 cm), and no scaling is done. A figure that rule reads outside 50-800 cm
+    across is taken to be in the wrong unit (FBX files through Blender, ``../shared/data/fbx``, come
+    out 10x off either way) and is scaled by the power of ten nearest 170 cm, with a warning
+    (:func:`meshret.io.gltf.rig.unit_for_extent`). Joint frames are made rigid: the (uniform)
     scale of a world joint transform is removed and its translation converted to cm. The skinning
     matrices ``G(t)·B⁻¹`` are unchanged by this as long as a joint's world scale is the same at rest
     and in the animation (the scale cancels). :func:`meshret.io.gltf.writer.write_gltf_animation`

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,36 @@ from .transforms import rigid_cm
 UNIT_SCALE = 100.0
 #: A bind-pose figure whose largest extent exceeds this many world units is taken to be in cm already.
 CM_THRESHOLD = 20.0
+#: The largest extent (cm) a figure read by the rule above may have and be kept as it is: outside it the
+#: file's units are taken to be wrong and the factor is moved by powers of ten (see :func:`unit_for_extent`).
+PLAUSIBLE_EXTENT_CM = (50.0, 800.0)
+#: The largest extent (cm) a rescaled figure is brought nearest to (a standing adult, or one in a T-pose).
+TYPICAL_EXTENT_CM = 170.0
+
+
+def unit_for_extent(extent: float) -> tuple[float, str | None]:
+    """The factor from file units to centimetres for a figure whose largest bind-pose side is ``extent``.
+
+    The glTF rule first: metres (x :data:`UNIT_SCALE`), or centimetres when ``extent`` exceeds
+    :data:`CM_THRESHOLD`. When that reads the figure outside :data:`PLAUSIBLE_EXTENT_CM` the file's
+    declared unit is taken to be wrong (an FBX authored in millimetres but declaring centimetres comes
+    through Blender 10x too large, the spy of ``../shared/data/fbx`` reads 24 cm wide by the rule), and
+    the factor is multiplied by the power of ten that brings the extent nearest
+    :data:`TYPICAL_EXTENT_CM` (on a log scale).
+
+    Returns:
+        ``(unit, note)``: the factor and, when the rule was overridden, one line saying so (else None).
+    """
+    unit = 1.0 if extent > CM_THRESHOLD else UNIT_SCALE
+    lo, hi = PLAUSIBLE_EXTENT_CM
+    if extent <= 0 or lo <= extent * unit <= hi:
+        return unit, None
+    decades = round(float(np.log10(TYPICAL_EXTENT_CM / (extent * unit))))
+    scaled = unit * 10.0 ** decades
+    named = "centimetres" if unit == 1.0 else "metres"
+    return scaled, (f"the figure is {extent:.4g} units across; read in {named} it would be "
+                    f"{extent * unit:.4g} cm, outside {lo:.0f}-{hi:.0f} cm, so it is read x{scaled:g} "
+                    f"({extent * scaled:.4g} cm): rescale it in the authoring tool if that is wrong")
 
 
 @dataclass
@@ -110,11 +141,13 @@ def _rig_data(doc: _Doc) -> _RigData:
                 pts.append(p @ M[:3, :3].T + M[:3, 3])
     pts = np.concatenate(pts) if pts else rest[:, :3, 3]
     extent = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
-    unit = 1.0 if extent > CM_THRESHOLD else UNIT_SCALE
+    unit, unit_note = unit_for_extent(extent)
+    if unit_note:
+        warnings.warn(f"{path}: {unit_note}", stacklevel=4)
     rest_cm = rigid_cm(rest, unit)
     names = [doc.name(n) for n in joint_nodes]
     info = {
-        "unit_scale": unit, "extent_file_units": extent, "skins": skins_info, "joint_nodes": joint_nodes,
+        "unit_scale": unit, "extent_file_units": extent, "unit_note": unit_note, "skins": skins_info, "joint_nodes": joint_nodes,
         "shared_joint_bind_mismatch_cm": mismatch * unit, "mesh_nodes": mesh_nodes,
     }
     rig = SourceRig(names, parents, rest_cm, {"format": "gltf", "nodes": joint_nodes, "unit_scale": unit,
@@ -128,7 +161,9 @@ def read_gltf_rig(path):
     Returns:
         ``(rig, info)``; ``rig.rest_global`` are the joints' bind world transforms (rigid, cm),
         ``rig.meta["nodes"]`` the glTF node of each joint. ``info`` holds ``unit_scale`` (the factor
-        applied after the node transforms: 100 or 1), ``extent_file_units``, ``skins`` (per skin: name,
+        applied after the node transforms: 100 or 1, or another power of ten for a figure the rule
+        reads implausibly large or small, see :func:`unit_for_extent`), ``extent_file_units``,
+        ``unit_note`` (that override in words, or None), ``skins`` (per skin: name,
         joint count, mesh nodes using it and ``bind_space``: ``"mesh"`` or ``"world"``, see the module
         notes), ``joint_nodes`` and ``shared_joint_bind_mismatch_cm`` (how far the bind positions of a
         joint shared by several skins disagree).
