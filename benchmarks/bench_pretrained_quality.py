@@ -35,6 +35,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("MESHRET_SHARED_DATA", ROOT.parent / "shared" / "data"))
+CHARACTER_FILES = (".glb", ".gltf", ".npz", ".fbx")
+MOTION_FILES = (".bvh", ".glb", ".gltf", ".fbx")
 
 
 def torso_deviation(character, motion, copy) -> float:
@@ -75,9 +77,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ckpt", default="pretrained", help="checkpoint, or 'pretrained' for the bundled weights")
     p.add_argument("--targets", nargs="+", default=["Mutant", "Goblin_D_Shareyko"],
-                   help="Mixamo character names (mixamo/characters/NAME.npz) or character files (.glb, .gltf, .npz)")
-    p.add_argument("--clips", nargs="+", default=["Angry", "Gangnam Style", "Salsa Dancing"])
-    p.add_argument("--performers", nargs="+", default=["Mousey", "Sporty_Granny"])
+                   help="Mixamo character names (mixamo/characters/NAME.npz) or character files (.glb, .gltf, .npz, .fbx)")
+    p.add_argument("--clips", nargs="+", default=["Angry", "Gangnam Style", "Salsa Dancing"],
+                   help="Mixamo clip names (mixamo/motions/PERFORMER/NAME.bvh) or motion files (.bvh, .glb, .gltf, "
+                        ".fbx) performed by each performer's rig")
+    p.add_argument("--performers", nargs="+", default=["Mousey", "Sporty_Granny"],
+                   help="Mixamo character names or character files (as --targets)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--max-frames", type=int, default=0, help="cut clips (30 fps frames; 0: whole clips)")
     p.add_argument("--place-arms", action="store_true",
@@ -124,7 +129,7 @@ def main(argv=None) -> int:
         if name not in chars:
             as_file = Path(name)
             chars[name] = meshret.load_character(
-                as_file if as_file.suffix in (".glb", ".gltf", ".npz") else mix / "characters" / f"{name}.npz")
+                as_file if as_file.suffix in CHARACTER_FILES else mix / "characters" / f"{name}.npz")
         return chars[name]
 
     unpaired = sorted(Path(args.unpaired).glob("*.bvh")) if args.unpaired else None
@@ -133,11 +138,12 @@ def main(argv=None) -> int:
         return 2
     rows = []
     for perf in args.performers:
-        files = unpaired or [mix / "motions" / perf / f"{clip}.bvh" for clip in args.clips]
+        files = unpaired or [Path(clip) if Path(clip).suffix in MOTION_FILES else mix / "motions" / perf / f"{clip}.bvh"
+                             for clip in args.clips]
         for f in files:
             if not f.exists():
                 continue
-            clip, src = f.stem, character(perf)
+            clip, src, plabel = f.stem, character(perf), Path(perf).stem
             if unpaired:  # scaled to the performer on the frames kept, as the bvh_clips dataset does
                 m = put_on_performer(meshret.load_motion(f), src, max_frames=args.max_frames or None)
             else:
@@ -179,7 +185,7 @@ def main(argv=None) -> int:
                         out["Copy+place+refine"] = copy.retarget(m, src, tgt, refine=args.refine, progress=False,
                                                                  place_arms=True)
                         seconds["Copy+place+refine"] = time.perf_counter() - t5
-                row = {"performer": perf, "clip": clip, "target": tlabel, "frames": m.num_frames, "seconds": seconds}
+                row = {"performer": plabel, "clip": clip, "target": tlabel, "frames": m.num_frames, "seconds": seconds}
                 for name, motion in out.items():
                     posed = _pose(tgt, motion, geometry, 2)
                     from meshret.metrics import contact_error
@@ -203,7 +209,7 @@ def main(argv=None) -> int:
                               "kept": o["kept"] >= c["kept"], "jitter": o["jitter"] <= 1.05 * c["jitter"],
                               "hand_cos": o["hand_cos"] >= c["hand_cos"] - 0.01, "torso": o["torso_deg"] <= 10.0}
                     row["pass"][name] = checks
-                    print(f"{perf:>13} {clip:>14} -> {tlabel:<18} {name:<11} pen {c['penetration']:5.1f} -> "
+                    print(f"{plabel:>13} {clip:>14} -> {tlabel:<18} {name:<11} pen {c['penetration']:5.1f} -> "
                           f"{o['penetration']:5.1f} % ({o['penetration'] / max(c['penetration'], 1e-9):.2f}x)  cerr "
                           f"{c['contact_error']:.3f} -> {o['contact_error']:.3f} "
                           f"({o['contact_error'] / max(c['contact_error'], 1e-9):.2f}x)  kept {c['kept']:.2f} -> "

@@ -28,6 +28,7 @@ def test_inspect_names_the_mapping(parts):
         assert "facing: -Z in the file (read turned 180° about Y to face +Z)" in text  # Soldier.glb faces -Z
     elif parts[-1] != "SimpleSkinning.gltf":
         assert "facing: +Z" in text
+        assert "rest: T-pose (arms within 15° of horizontal)" in text
     if parts[-1].endswith(".bvh"):
         assert "frames at" in text
 
@@ -82,3 +83,4 @@ def test_fbx_without_bpy_is_a_clear_error(monkeypatch, tmp_path):
 def test_inspect_fbx_names_the_mapping():
     text = describe(shared_path("fbx", "Clapping_Crowd.fbx"))
     assert "format: FBX" in text and "LeftForeArm" in text and "<-" in text and "frames at" in text
+    assert "rest: arms raised to the T-pose (mixamorig:LeftArm 37.8°, mixamorig:RightArm 37.8°)" in text

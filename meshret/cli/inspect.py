@@ -37,6 +37,7 @@ def _mapping_lines(jmap) -> list[str]:
 def describe(path, mapping=None) -> str:
     """A human-readable description of a supported file."""
     from .. import io
+    from ..io.arm_rest import arm_rest_line
     from ..io.rig import facing_line
 
     path = Path(path)
@@ -62,6 +63,7 @@ def describe(path, mapping=None) -> str:
             out.append(f"height: {ch.height:.1f} cm, arm radius: {ch.arm_radius:.2f} cm")
             if ch.joint_map is not None and ch.rig is not None:
                 out.append(facing_line(ch.rig, ch.joint_map))
+                out.append(arm_rest_line(ch.rig))
             if ch.joint_map is not None:
                 out += _mapping_lines(ch.joint_map)
     if ext in (".glb", ".gltf"):
@@ -82,6 +84,7 @@ def describe(path, mapping=None) -> str:
             if jmap is not None and ext == ".bvh":
                 if getattr(motion, "rig", None) is not None:
                     out.append(facing_line(motion.rig, jmap))
+                    out.append(arm_rest_line(motion.rig))
                 out += _mapping_lines(jmap)
     return "\n".join(out)
 

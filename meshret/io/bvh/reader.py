@@ -10,6 +10,7 @@ from ...errors import FileFormatError
 from ...joint_map import map_joints
 from ...motion import Motion
 from ...rotations import euler_to_matrix_np
+from ..arm_rest import arm_rest_turns, straighten_rig
 from ..rig import SourceRig, canonical_pose_from_globals, canonical_skeleton_from_rig, rig_fk
 from .data import BvhData
 from .parser import parse_bvh
@@ -98,6 +99,7 @@ def read_bvh_motion(path, mapping=None) -> Motion:
     if data.num_frames == 0:
         raise FileFormatError(path, "'Frames: 0': the file holds no frames; a motion needs at least one")
     jmap = map_joints(rig.names, rig.parents, mapping, where=str(path))
+    rig = straighten_rig(rig, arm_rest_turns(rig, jmap))  # poses read against a T-posed rest (io.arm_rest)
     rotations, root = canonical_pose_from_globals(global_tf, rig, jmap)
     motion = Motion(root, rotations, fps=fps, name=path.stem, source=str(path))
     motion.skeleton = canonical_skeleton_from_rig(rig, jmap)

@@ -10,6 +10,7 @@ from ...errors import FileFormatError
 from ...joint_map import map_joints
 from ...motion import Motion
 from ...rotations import slerp_quaternions_np
+from ..arm_rest import arm_rest_turns, straighten_rig
 from ..rig import canonical_pose_from_globals, canonical_skeleton_from_rig
 from .document import _Doc, _load
 from .rig import _rig_data
@@ -153,8 +154,8 @@ def read_gltf_motion(path, mapping=None, fps: float = 30.0, animation=None) -> M
         raise FileFormatError(path, f"fps must be positive, got {fps}")
     a = _pick_animation(doc, animation)
     data = _rig_data(doc)
-    rig = data.rig
-    jmap = map_joints(rig.names, rig.parents, mapping, where=str(path))
+    jmap = map_joints(data.rig.names, data.rig.parents, mapping, where=str(path))
+    rig = straighten_rig(data.rig, arm_rest_turns(data.rig, jmap))  # poses read against a T-posed bind
     _, world = _sample(doc, a, fps)
     glob = rigid_cm(world[:, data.joint_nodes], data.unit)
     rot, root = canonical_pose_from_globals(glob, rig, jmap)
