@@ -20,6 +20,9 @@ and never used to choose an option, the README's independent check).
 
     python benchmarks/bench_pretrained_quality.py [--ckpt CKPT] [--place-arms] [--refine 80] [--json out.json]
     python benchmarks/bench_pretrained_quality.py --unpaired ../shared/data/bvh/cmu
+    python benchmarks/bench_pretrained_quality.py --targets ../shared/data/fbx/Clapping_Crowd.fbx
+    python benchmarks/bench_pretrained_quality.py --performers ../shared/data/fbx/Clapping_Crowd.fbx \
+        --clips ../shared/data/fbx/Clapping_Crowd.fbx --targets Mutant ../shared/data/gltf/Ely.glb
 """
 
 from __future__ import annotations
