@@ -33,7 +33,10 @@ Per frame and side (left, right), on the target posed with the incoming rotation
    torso's orientation is the incoming one exactly.
 
 A hand's push-out can stop where one of the source's contact pairs would drift more than
-``contact_slack`` arm radii farther apart than on the source (:func:`push_limit`).
+``contact_slack`` arm radii farther apart than on the source (:func:`push_limit`). Where the source's
+two hands are together (a clap; ``hand_pair``), the two wrists' goals can keep their offset and move by
+the mean of their displacements (:func:`hand_pair_goals`), so the push-out takes a clap out of a broad
+chest instead of parting the hands.
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
 jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
@@ -109,6 +112,25 @@ class PlacementOptions:
     #: reaches this share. The mean depth misses a thin arm laid shallowly along a body (4 % of its
     #: samples 1 cm deep move the mean by 0.04 cm); the share does not (needs ``q_copy`` and the grid)
     sink_share_guard: float | None = None
+    #: arm radii, or None (off): where the source's two hands are nearer each other than this (their
+    #: nearest hand sensors; weight ``clamp(hand_pair − a, 0, 1)`` as step 1's, low-passed), the two wrists'
+    #: goals keep the source's wrist-to-wrist offset (scaled by the arm radii's ratio) and move by the mean
+    #: of their own displacements: a clap stays a clap while the push-out takes the arms out of a broad
+    #: chest, where each arm pushed on its own parts the hands; a hand holding a body contact (step 1's
+    #: α) is left to it (needs ``q_copy``)
+    hand_pair: float | None = None
+    #: what offset a pair of hands keeps: ``"source"`` the source's (scaled), ``"incoming"`` the one the
+    #: incoming pose (Copy's, or the network's) has at each pass: the two wrists only move together
+    hand_pair_offset: str = "incoming"
+    #: frames: each frame takes the pair's strongest weight within this many frames (claps part between)
+    hand_pair_hold: int = 0
+
+    def __post_init__(self) -> None:
+        if self.hand_pair_offset not in ("source", "incoming"):
+            from ..errors import ConfigError
+
+            raise ConfigError(f"placement.hand_pair_offset: expected 'source' or 'incoming', got "
+                              f"{self.hand_pair_offset!r}")
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -213,6 +235,39 @@ def interpolate_frames(y: torch.Tensor, idx: torch.Tensor, T: int) -> torch.Tens
     lo = hi - 1
     w = ((t - idx[lo]).to(y.dtype) / (idx[hi] - idx[lo]).to(y.dtype)).reshape(1, T, *([1] * (y.ndim - 2)))
     return y[:, lo] * (1.0 - w) + y[:, hi] * w
+
+
+def hand_pair_goals(W, goal, beta, offset):
+    """Wrist goals that keep the two hands' offset where the source's hands are together.
+
+    Args:
+        W: (B, T, 2, 3) the wrists now (left, right), cm; goal: (B, T, 2, 3) their goals.
+        beta: (B, T) in [0, 1], how much the source's hands are together (:func:`hand_pair_strength`).
+        offset: (B, T, 3) the right wrist from the left one that the pair should keep, cm; None: the one
+            they have now (both wrists move by the mean displacement).
+
+    Returns:
+        (B, T, 2, 3) goals: with ``beta`` 1 both wrists move by the mean of their displacements, plus
+        half of what brings their offset to ``offset`` each (opposite ways); with 0 the goals as given.
+    """
+    move = goal - W
+    mean = move.mean(2)
+    fix = 0.0 if offset is None else 0.5 * (offset - (W[:, :, 1] - W[:, :, 0]))
+    paired = torch.stack([mean - fix, mean + fix], 2)
+    return W + move + beta[..., None, None] * (paired - move)
+
+
+def hand_pair_strength(posed_src, sides, radius_src, reach: float, valid_src=None) -> torch.Tensor:
+    """(B, T) how much the source's hands are together: ``clamp(reach − a, 0, 1)``, ``a`` the nearest
+    left-right hand sensor distance in source arm radii (``posed_src`` (B, T, S, 4, 3), ``sides`` the two
+    hands' sensor indices, ``radius_src`` (B,) cm)."""
+    left, right = posed_src[:, :, sides[0], 0], posed_src[:, :, sides[1], 0]
+    d = torch.cdist(left, right)  # (B, T, K, K)
+    if valid_src is not None:
+        ok = valid_src[:, sides[0], None] & valid_src[:, None, sides[1]]
+        d = torch.where(ok[:, None], d, torch.full_like(d, float("inf")))
+    a = d.flatten(2).amin(-1) / radius_src.reshape(-1, 1)
+    return (reach - a).clamp(0.0, 1.0)
 
 
 def hold_peaks(alpha: torch.Tensor, value: torch.Tensor, radius: int):
@@ -557,6 +612,21 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if opts.contact and opts.contact_passes > 0:
         src_contacts = [source_contacts(posed_src_s, k.to(q.device), body.to(q.device), src["arm_radius"], opts.reach,
                                         src["sensor_valid"], tgt["sensor_valid"]) for k in sides]
+    pair = None  # (beta (B, T), the wrist offset to keep (B, T, 3)) where the source's hands are together
+    if opts.hand_pair is not None and q_copy is not None:
+        beta = hand_pair_strength(posed_src_s, [k.to(q.device) for k in sides], src["arm_radius"], opts.hand_pair,
+                                  src["sensor_valid"])
+        beta = interpolate_frames(beta, idx, T) if strided else beta
+        if opts.hand_pair_hold > 0:  # a clap's hands part between claps: the pair holds over the gap
+            r = int(opts.hand_pair_hold)
+            beta = F.max_pool1d(F.pad(beta[:, None], (r, r), mode="replicate"), 2 * r + 1, stride=1)[:, 0]
+        beta = gaussian_smooth(beta, opts.sigma)
+        # the source's wrists (its local rotations are Copy's; the offset does not depend on the root)
+        _, p_src = forward_kinematics(rotation_6d_to_matrix(q_copy), torch.zeros_like(root), src["offsets"][:, None],
+                                      CANONICAL_PARENTS)
+        w_src = p_src[:, :, [JOINT_INDEX[f"{s}Hand"] for s in SIDES]]
+        offset = (w_src[:, :, 1] - w_src[:, :, 0]) * (tgt["arm_radius"] / src["arm_radius"]).reshape(-1, 1, 1)
+        pair = (beta, offset if opts.hand_pair_offset == "source" else None)
     if opts.copy_near_contacts and q_copy is not None and src_contacts is not None:
         near = torch.stack([c.alpha for c in src_contacts], 2)  # (B, T', 2) the source hands' contact strength
         near = gaussian_smooth(interpolate_frames(near, idx, T) if strided else near, opts.sigma)
@@ -629,7 +699,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             alpha = gaussian_smooth(alpha, opts.sigma)
         moves = (wrist, elbow, contact, alpha[..., None])
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
-            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves)), T), 1)
+            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves),
+            pair=None if pair is None else (pair[0][:, a:b], None if pair[1] is None else pair[1][:, a:b])), T), 1)
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
     if guards and q_copy is not None and seg is not None and rest is not None:
@@ -643,9 +714,10 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     return matrix_to_6d(R)
 
 
-def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha):
+def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha, pair=None):
     """One pass's solve on a range of frames (:func:`place_arms`): (B, t, 22, 3, 3) rotations, their global
-    transforms, (B, t, 2, 3) smoothed displacements and (B, t, 2, 1) contact strengths -> new rotations."""
+    transforms, (B, t, 2, 3) smoothed displacements and (B, t, 2, 1) contact strengths -> new rotations;
+    ``pair``: ``(beta (B, t), offset (B, t, 3))`` for :func:`hand_pair_goals`, or None."""
     S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
     W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
     E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
@@ -655,4 +727,7 @@ def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha):
     E1 = S + (turn @ (E - S)[..., None])[..., 0]
     W1 = S + (turn @ (W - S)[..., None])[..., 0]
     goal = W1 + (1.0 - alpha) * (wrist - contact) + alpha * (W + wrist - W1)
+    if pair is not None:  # a hand holding a body contact keeps its own goal: the pair gives way to it
+        beta, offset = pair
+        goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]), offset)
     return solve_arms(R, g_rot, g_pos, goal, E1)

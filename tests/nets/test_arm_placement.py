@@ -630,3 +630,85 @@ def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_o
     assert torch.allclose(R_g[:, :, left], rotation_6d_to_matrix(q_copy)[:, :, left], atol=1e-5)
     assert torch.allclose(R_g[:, :, rest], R_p[:, :, rest], atol=1e-6)
     assert torch.allclose(R_p, rotation_6d_to_matrix(q_sunk), atol=1e-4)  # nothing else moved the sunk arm
+
+
+def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
+    """With beta 1 the wrists end ``offset`` apart, their midpoint moved by the mean displacement; 0: as given."""
+    from meshret.nets.arm_placement import hand_pair_goals
+
+    g = torch.Generator().manual_seed(3)
+    W = torch.randn(2, 5, 2, 3, generator=g) * 20
+    goal = W + torch.randn(2, 5, 2, 3, generator=g) * 5
+    offset = torch.randn(2, 5, 3, generator=g) * 3
+    beta = torch.tensor([[1.0] * 5, [0.0] * 5])
+    out = hand_pair_goals(W, goal, beta, offset)
+    assert torch.allclose(out[0, :, 1] - out[0, :, 0], offset[0], atol=1e-5)
+    assert torch.allclose(out[0].mean(1) - W[0].mean(1), (goal[0] - W[0]).mean(1), atol=1e-5)
+    assert torch.allclose(out[1], goal[1])
+    kept = hand_pair_goals(W, goal, beta, None)  # the offset they have now
+    assert torch.allclose(kept[0, :, 1] - kept[0, :, 0], W[0, :, 1] - W[0, :, 0], atol=1e-5)
+    half = hand_pair_goals(W, goal, torch.full((2, 5), 0.5), offset)
+    assert torch.allclose(half, 0.5 * (hand_pair_goals(W, goal, torch.ones(2, 5), offset) + goal), atol=1e-5)
+
+
+def test_hand_pair_offset_must_be_source_or_incoming():
+    from meshret.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="hand_pair_offset: expected 'source' or 'incoming', got 'copy'"):
+        PlacementOptions(hand_pair=3.0, hand_pair_offset="copy")
+
+
+def test_hand_pair_strength_reads_the_nearest_left_right_sensors_in_arm_radii():
+    from meshret.nets.arm_placement import hand_pair_strength
+
+    posed = torch.zeros(1, 3, 4, 4, 3)
+    posed[0, :, 2:, 0, 0] = torch.tensor([[1.0], [2.5], [10.0]])  # the right hand's sensors 1, 2.5, 10 cm off
+    posed[0, 1, 3, 0, 0] = 2.0  # one of them nearer on frame 1
+    beta = hand_pair_strength(posed, [torch.tensor([0, 1]), torch.tensor([2, 3])], torch.tensor([1.0]), 3.0)
+    assert torch.allclose(beta, torch.tensor([[1.0, 1.0, 0.0]]))  # a = 1, 2, 10 radii -> clamp(3 - a, 0, 1)
+    beta = hand_pair_strength(posed, [torch.tensor([0, 1]), torch.tensor([2, 3])], torch.tensor([1.0]), 3.5)
+    assert torch.allclose(beta, torch.tensor([[1.0, 1.0, 0.0]]))
+    valid = torch.tensor([[True, True, True, False]])
+    beta = hand_pair_strength(posed, [torch.tensor([0, 1]), torch.tensor([2, 3])], torch.tensor([2.0]), 2.0, valid)
+    assert torch.allclose(beta, torch.tensor([[1.0, 0.75, 0.0]]))  # 0.5, 1.25, 5 radii
+
+
+def test_hand_pair_keeps_a_clap_together_where_the_push_out_would_part_it():
+    """Copy's hands together in front of the belly of a broader body, its forearms sunk into it: the
+    push-out alone moves each arm its own way and parts the hands (8.6 -> 35-40 cm); with ``hand_pair``
+    they keep their offset and move out together."""
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import as_layout, pose_sensors
+    from meshret.sensors.samples import stack_samples
+
+    torch.set_num_threads(1)
+    source, target = make_character("average", seed=0), make_character("obese", seed=1)
+    bank = CharacterBank.from_characters([source, target], "paper")
+    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
+    root = source.rest_joints[0].expand(1, 1, 3).clone()
+    R0 = torch.eye(3).repeat(1, 1, 22, 1, 1)
+    g_rot, g_pos = forward_kinematics(R0, root, src["offsets"][:, None], CANONICAL_PARENTS)
+    # the source's wrists 4 cm apart in front of its belly, elbows out beside it
+    R = solve_arms(R0, g_rot, g_pos, torch.tensor([[[[2.0, 112.0, 14.0], [-2.0, 112.0, 14.0]]]]),
+                   torch.tensor([[[[24.0, 118.0, -4.0], [-24.0, 118.0, -4.0]]]]))
+    q = matrix_to_6d(R)
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], R, root, src["offsets"], CANONICAL_PARENTS)
+    smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
+    args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
+    common = dict(contact=False, passes=2, max_push=1.0, stride=1, sigma=0.0)
+
+    def wrists(q_out):
+        _, p = forward_kinematics(rotation_6d_to_matrix(q_out), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+        return p[:, :, JOINT_INDEX["LeftHand"]], p[:, :, JOINT_INDEX["RightHand"]]
+
+    apart = place_arms(q, root, src, tgt, posed, *args, PlacementOptions(**common), sdf=body_sdf(target), q_copy=q)
+    paired = place_arms(q, root, src, tgt, posed, *args,
+                        PlacementOptions(**common, hand_pair=3.0, hand_pair_offset="incoming"),
+                        sdf=body_sdf(target), q_copy=q)
+    (l0, r0), (la, ra), (lp, rp) = wrists(q), wrists(apart), wrists(paired)
+    gap0, gap_a, gap_p = (float((r - l).norm(dim=-1).mean()) for l, r in ((l0, r0), (la, ra), (lp, rp)))
+    assert gap_a > gap0 + 15.0, (gap0, gap_a)  # the push-out alone parts the hands
+    assert abs(gap_p - gap0) < 1.0, (gap0, gap_p)
+    assert float(((lp + rp) / 2 - (l0 + r0) / 2).norm()) > 1.0  # and the pair did move out of the belly
