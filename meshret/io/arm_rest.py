@@ -25,8 +25,10 @@ are left bit for bit.
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from ..joint_map import JointMap
+from ..rotations import shortest_arc_rotation
 from ..skeleton import JOINT_INDEX
 from .rig import SourceRig
 
@@ -37,14 +39,8 @@ _ARMS = (("LeftArm", "LeftForeArm", 1.0), ("RightArm", "RightForeArm", -1.0))
 
 
 def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(3, 3) float64 shortest turn taking the unit direction ``a`` onto the unit direction ``b`` (Rodrigues)."""
-    v, c = np.cross(a, b), float(a @ b)
-    s = np.linalg.norm(v)
-    if s < 1e-12:
-        return np.eye(3)
-    k = v / s
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * K + (1 - c) * K @ K
+    """(3, 3) float64 shortest turn taking the unit direction ``a`` onto ``b`` (:func:`meshret.rotations.shortest_arc_rotation`)."""
+    return shortest_arc_rotation(torch.from_numpy(a)[None], torch.from_numpy(b)[None])[0].numpy()
 
 
 def arm_rest_turns(rig: SourceRig, jmap: JointMap, limit_deg: float = ARM_REST_LIMIT_DEG) -> dict[int, np.ndarray]:
@@ -138,6 +134,15 @@ def straighten_vertices(vertices: np.ndarray, weights: np.ndarray, rig: SourceRi
         share = w[:, _subtree(rig.parents, a)].sum(1, keepdims=True)
         out += share * ((v - pivot) @ turn.T + pivot - v)
     return out
+
+
+def raise_arms(rig: SourceRig, jmap: JointMap, vertices: np.ndarray, weights: np.ndarray
+               ) -> tuple[SourceRig, np.ndarray]:
+    """A character file's rig and (V, 3) bind-pose vertices (file frame, cm) with an A-posed bind raised to
+    the T-pose (:func:`arm_rest_turns`, :func:`straighten_vertices`, :func:`straighten_rig`); ``weights``
+    (V, J) on the rig's joints. Unchanged (vertices as float64) for a T-posed rig."""
+    turns = arm_rest_turns(rig, jmap)
+    return straighten_rig(rig, turns), straighten_vertices(vertices, weights, rig, turns)
 
 
 def arm_rest_line(rig: SourceRig) -> str:

@@ -17,7 +17,7 @@ from ..character import Character
 from ..errors import FileFormatError
 from ..joint_map import map_joints
 from ..skeleton import CANONICAL_JOINTS, Skeleton
-from .arm_rest import arm_rest_turns, straighten_rig, straighten_vertices
+from .arm_rest import raise_arms
 from .rig import SourceRig, canonical_skeleton_from_rig, face_forward, fold_weights
 
 REQUIRED = ("rest_vertices", "rest_faces", "skinning_weights", "joint_names", "skeleton")
@@ -50,10 +50,8 @@ def read_npz_character(path, mapping=None) -> Character:
     rest[:, :3, 3] = skel_raw.rest_positions.double().numpy()
     rig = SourceRig(names, parents, rest, {"format": "npz"})
     jmap = map_joints(names, parents, mapping, where=str(path))
-    turns = arm_rest_turns(rig, jmap)  # an A-posed bind raised to the T-pose (meshret.io.arm_rest)
-    vertices = straighten_vertices(np.asarray(data["rest_vertices"], dtype=np.float64) + offsets[0], weights, rig,
-                                   turns)
-    rig = straighten_rig(rig, turns)
+    rig, vertices = raise_arms(rig, jmap, np.asarray(data["rest_vertices"], dtype=np.float64) + offsets[0],
+                               weights)  # an A-posed bind raised to the T-pose (meshret.io.arm_rest)
     vertices = face_forward(vertices, rig, jmap)
     folded = fold_weights(weights, jmap)
     sums = folded.sum(1, keepdims=True)

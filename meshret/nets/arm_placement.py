@@ -122,8 +122,6 @@ class PlacementOptions:
     #: what offset a pair of hands keeps: ``"source"`` the source's (scaled), ``"incoming"`` the one the
     #: incoming pose (Copy's, or the network's) has at each pass: the two wrists only move together
     hand_pair_offset: str = "incoming"
-    #: frames: each frame takes the pair's strongest weight within this many frames (claps part between)
-    hand_pair_hold: int = 0
 
     def __post_init__(self) -> None:
         if self.hand_pair_offset not in ("source", "incoming"):
@@ -616,17 +614,14 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if opts.hand_pair is not None and q_copy is not None:
         beta = hand_pair_strength(posed_src_s, [k.to(q.device) for k in sides], src["arm_radius"], opts.hand_pair,
                                   src["sensor_valid"])
-        beta = interpolate_frames(beta, idx, T) if strided else beta
-        if opts.hand_pair_hold > 0:  # a clap's hands part between claps: the pair holds over the gap
-            r = int(opts.hand_pair_hold)
-            beta = F.max_pool1d(F.pad(beta[:, None], (r, r), mode="replicate"), 2 * r + 1, stride=1)[:, 0]
-        beta = gaussian_smooth(beta, opts.sigma)
-        # the source's wrists (its local rotations are Copy's; the offset does not depend on the root)
-        _, p_src = forward_kinematics(rotation_6d_to_matrix(q_copy), torch.zeros_like(root), src["offsets"][:, None],
-                                      CANONICAL_PARENTS)
-        w_src = p_src[:, :, [JOINT_INDEX[f"{s}Hand"] for s in SIDES]]
-        offset = (w_src[:, :, 1] - w_src[:, :, 0]) * (tgt["arm_radius"] / src["arm_radius"]).reshape(-1, 1, 1)
-        pair = (beta, offset if opts.hand_pair_offset == "source" else None)
+        beta = gaussian_smooth(interpolate_frames(beta, idx, T) if strided else beta, opts.sigma)
+        offset = None  # "incoming": the wrists keep the offset they have at each pass
+        if opts.hand_pair_offset == "source":  # the source's wrists (Copy's local rotations; root-free offset)
+            _, p_src = forward_kinematics(rotation_6d_to_matrix(q_copy), torch.zeros_like(root),
+                                          src["offsets"][:, None], CANONICAL_PARENTS)
+            w_src = p_src[:, :, [JOINT_INDEX[f"{s}Hand"] for s in SIDES]]
+            offset = (w_src[:, :, 1] - w_src[:, :, 0]) * (tgt["arm_radius"] / src["arm_radius"]).reshape(-1, 1, 1)
+        pair = (beta, offset)
     if opts.copy_near_contacts and q_copy is not None and src_contacts is not None:
         near = torch.stack([c.alpha for c in src_contacts], 2)  # (B, T', 2) the source hands' contact strength
         near = gaussian_smooth(interpolate_frames(near, idx, T) if strided else near, opts.sigma)

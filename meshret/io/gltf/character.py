@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ...character import Character
 from ...joint_map import map_joints
-from ..arm_rest import arm_rest_turns, straighten_rig, straighten_vertices
+from ..arm_rest import raise_arms
 from ..rig import canonical_skeleton_from_rig, face_forward, facing_direction, fold_weights
 from .document import _load
 from .skin import _read_skin
@@ -28,9 +28,7 @@ def read_gltf_character(path, mapping=None, name: str | None = None) -> Characte
     skin = _read_skin(_load(path))
     rig = skin.rig
     jmap = map_joints(rig.names, rig.parents, mapping, where=str(path))
-    turns = arm_rest_turns(rig, jmap)  # an A-posed bind raised to the T-pose (meshret.io.arm_rest)
-    vertices = straighten_vertices(skin.vertices, skin.weights, rig, turns)
-    rig = straighten_rig(rig, turns)
+    rig, vertices = raise_arms(rig, jmap, skin.vertices, skin.weights)  # an A-posed bind raised to the T-pose
     folded = fold_weights(skin.weights, jmap)
     folded /= folded.sum(1, keepdims=True)
     skeleton = canonical_skeleton_from_rig(rig, jmap)
