@@ -112,6 +112,14 @@ class PlacementOptions:
     #: reaches this share. The mean depth misses a thin arm laid shallowly along a body (4 % of its
     #: samples 1 cm deep move the mean by 0.04 cm); the share does not (needs ``q_copy`` and the grid)
     sink_share_guard: float | None = None
+    #: share in [0, 1), or None (off): after the passes (and the guards above), each side's placed arm goes
+    #: back towards Copy's only as far as it must: the least of ``0, 1/n, …, 1`` of the way (``n`` =
+    #: ``sink_steps``) at which the share of its arm samples inside the body exceeds Copy's by at most
+    #: this (low-passed); a contact the arm reaches from outside is kept, one it reaches only through the
+    #: body (a hand under a coat's flare, on a thigh) is given up as far as the body asks (needs
+    #: ``q_copy`` and the grid)
+    sink_share_search: float | None = None
+    sink_steps: int = 4  #: the shares ``sink_share_search`` tries (``sink_steps`` + 1, 0 and 1 included)
     #: arm radii, or None (off): where the source's two hands are nearer each other than this (their
     #: nearest hand sensors; weight ``clamp(hand_pair − a, 0, 1)`` as step 1's, low-passed), the two wrists'
     #: goals keep the source's wrist-to-wrist offset (scaled by the arm radii's ratio) and move by the mean
@@ -705,8 +713,39 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         share = torch.stack([sink_back_share(on(R), on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest,
                                              limit, by_share) for limit, by_share in guards]).amax(0)
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
-        return matrix_to_6d(rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share)))
+        R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
+    if opts.sink_share_search is not None and q_copy is not None and seg is not None and rest is not None:
+        on = (lambda x: x[:, idx]) if strided else (lambda x: x)
+        share = sink_search_share(on(matrix_to_6d(R)), on(q_copy), on(root), tgt, rows, weights, n_arm, seg, sdf,
+                                  rest, float(opts.sink_share_search), int(opts.sink_steps))
+        share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+        R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
     return matrix_to_6d(R)
+
+
+def sink_search_share(q, q_copy, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, tolerance: float,
+                      steps: int) -> torch.Tensor:
+    """(B, T, 2): per side and frame the least share ``k / steps`` (k = 0..steps) of the way from ``q`` to
+    Copy's ``q_copy`` (:func:`arms_toward_copy`) at which the arm's share of samples inside the body
+    (:func:`arm_sink_depths` with ``inside_share``) exceeds Copy's by at most ``tolerance`` (1 where no
+    share does). ``q``, ``q_copy``: (B, T, 22, 6); the other arguments as :func:`arm_sink_depths`."""
+    def inside(x, r):
+        return arm_sink_depths(rotation_6d_to_matrix(x), r, tgt, rows, weights, n_arm, seg, sdf, rest, True)
+
+    bar = inside(q_copy, root) + tolerance
+    ok = inside(q, root) <= bar
+    share = torch.zeros(q.shape[:2] + (len(SIDES),), dtype=q.dtype, device=q.device)
+    need = (~ok).any(-1).any(0).nonzero()[:, 0]  # the frames where an arm is deeper than the bar
+    if len(need) == 0:
+        return share
+    q_n, c_n, r_n, bar_n = q[:, need], q_copy[:, need], root[:, need], bar[:, need]
+    found = torch.where(ok[:, need], torch.zeros_like(bar_n), torch.ones_like(bar_n))
+    for k in range(steps - 1, 0, -1):  # from the nearest to Copy back to q: the least share that is clear
+        s = k / max(steps, 1)
+        clear = inside(arms_toward_copy(q_n, c_n, torch.full_like(bar_n, s)), r_n) <= bar_n
+        found = torch.where(clear & ~ok[:, need], torch.full_like(found, s), found)
+    share[:, need] = found
+    return share
 
 
 def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha, pair=None):

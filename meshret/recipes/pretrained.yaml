@@ -9,8 +9,10 @@ description: >-
   with the procedural bodies; Mutant and Goblin_D_Shareyko and three Mixamo clips held out.
   At inference the arm placement runs after it (model.output_placement; --no-place-arms leaves it out),
   placing the hands from Copy's arms where the source's hand is near its body (copy_near_contacts) and
-  never sinking an arm much deeper than Copy does (sink_guard): held-out penetration 0.65x Copy and
-  contact error 0.66x pooled over the 12 pairs, on 12 CMU-clip pairs 0.67x and 0.50x (both chosen with
+  never sinking an arm much deeper than Copy does (sink_guard), and last taking each arm back towards
+  Copy's only as far as it takes to have at most 5 % more of its samples inside the body than Copy's
+  (sink_share_search): held-out penetration 0.64x Copy and contact error 0.69x pooled over the 12 pairs,
+  on 12 CMU-clip pairs 0.66x and 0.53x, on the 18 glTF-character pairs 0.73x and 0.28x (all chosen with
   those pairs in view, README "Its output stage"); the network alone 0.96x and 1.16x. At inference the
   latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
   the seen pairs, about 1.7x faster.
@@ -42,11 +44,13 @@ model:
    # through; meshret.nets.arm_placement): where the source's hand is near its body the arms are placed
    # from Copy's (the network's residual kept away from contacts), hands on the source's contacts held
    # 3 frames and at least 0.5 arm radii above the body, a sunk source hand mirrored outside, three
-   # passes of push-out from the target's distance grid on every 3rd frame; last, an arm that ends up
-   # deeper in the body than Copy's (2 cm more on average over its samples) goes back to Copy's. README
-   # "Its output stage"
+   # passes of push-out from the target's distance grid on every 3rd frame; then an arm that ends up
+   # deeper in the body than Copy's (2 cm more on average over its samples) goes back to Copy's, and last
+   # each arm goes back towards Copy's by the least of 0, 1/4, ..., 1 of the way that leaves at most 5 %
+   # more of its samples inside the body than Copy's. README "Its output stage"
    output_placement: {push: true, mirror: true, contact_margin: 0.5, passes: 3, max_push: 0.35, stride: 3,
-                      arm_samples: 128, copy_near_contacts: 1.0, contact_hold: 3, sink_guard: 2.0},
+                      arm_samples: 128, copy_near_contacts: 1.0, contact_hold: 3, sink_guard: 2.0,
+                      sink_share_search: 0.05},
    # inference only: the per-frame latents on every 3rd frame, interpolated between (the temporal head on
    # every frame); on the 32 seen pairs the same scores as every frame, about 1.7x faster end to end
    feature_stride: 3}

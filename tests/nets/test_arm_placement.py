@@ -598,16 +598,12 @@ def test_arm_sink_depths_read_each_side_alone_and_are_zero_with_the_arms_out():
     assert (share[0, :, 0] > 0.2).all() and torch.equal(share[..., 1], torch.zeros_like(share[..., 1]))
 
 
-@pytest.mark.parametrize("guard", [{"sink_guard": 0.1}, {"sink_share_guard": 0.05}])
-def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other(guard):
-    """An incoming left arm swung into the torso, Copy's arms out (the T-pose), the stage's own moves
-    off (no contacts, a vanishing push-out): with ``sink_guard`` (mean depth) or ``sink_share_guard``
-    (share of samples inside) the left arm is Copy's again and the right arm is the incoming one; without
-    it the left arm stays in the body."""
+def _sunk_arm_scene():
+    """An average source and an obese target (bank entries), the target's sunk left arm against Copy's
+    T-pose (:func:`_sunk_left_arm`), the source's posed sensors and the target's surface samples."""
     from meshret.bank import CharacterBank
-    from meshret.body_sdf import body_sdf
     from meshret.procedural.bodies import make_character
-    from meshret.sensors import as_layout, pose_sensors
+    from meshret.sensors import pose_sensors
     from meshret.sensors.samples import stack_samples
 
     torch.set_num_threads(1)
@@ -618,6 +614,19 @@ def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_o
     posed = pose_sensors(src["sensors"], src["sensor_weights"], rotation_6d_to_matrix(q_copy), root, src["offsets"],
                          CANONICAL_PARENTS)
     smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
+    return src, tgt, target, q_sunk, q_copy, root, posed, smp
+
+
+@pytest.mark.parametrize("guard", [{"sink_guard": 0.1}, {"sink_share_guard": 0.05}])
+def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other(guard):
+    """An incoming left arm swung into the torso, Copy's arms out (the T-pose), the stage's own moves
+    off (no contacts, a vanishing push-out): with ``sink_guard`` (mean depth) or ``sink_share_guard``
+    (share of samples inside) the left arm is Copy's again and the right arm is the incoming one; without
+    it the left arm stays in the body."""
+    from meshret.body_sdf import body_sdf
+    from meshret.sensors import as_layout
+
+    src, tgt, target, q_sunk, q_copy, root, posed, smp = _sunk_arm_scene()
     args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
     still = dict(contact=False, passes=1, max_push=1e-9, stride=1)
     guarded = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still, **guard),
@@ -712,3 +721,69 @@ def test_hand_pair_keeps_a_clap_together_where_the_push_out_would_part_it():
     assert gap_a > gap0 + 15.0, (gap0, gap_a)  # the push-out alone parts the hands
     assert abs(gap_p - gap0) < 1.0, (gap0, gap_p)
     assert float(((lp + rp) / 2 - (l0 + r0) / 2).norm()) > 1.0  # and the pair did move out of the belly
+
+
+def _sink_geometry(target):
+    """What :func:`arm_sink_depths` reads of a target besides the pose: ``(tgt, rows, weights, n_arm, seg,
+    sdf, rest)`` (128 arm samples)."""
+    from meshret.bank import CharacterBank
+    from meshret.body_sdf import body_sdf
+    from meshret.nets.arm_placement import arm_sample_segments
+    from meshret.sensors.fk import rest_positions_from_offsets
+    from meshret.sensors.samples import stack_samples
+
+    tgt = CharacterBank.from_characters([target], "paper").select(torch.tensor([0]))
+    smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
+    seg, _ = arm_sample_segments(smp.weights[0], smp.rows[0], tgt["offsets"][0], smp.n_arm)
+    rest = rest_positions_from_offsets(tgt["offsets"], CANONICAL_PARENTS)
+    return tgt, smp.rows, smp.weights, smp.n_arm, seg, body_sdf(target), rest
+
+
+def test_sink_search_goes_back_towards_copy_only_as_far_as_the_body_asks():
+    """The sunk left arm against Copy's T-pose: the share is the least of 0, 1/4, …, 1 at which the arm's
+    inside share (read again here at every step) is within the tolerance of Copy's; the right arm, which
+    did not move, keeps 0; an arm no deeper than Copy's keeps 0."""
+    from meshret.nets.arm_placement import arm_sink_depths, arms_toward_copy, sink_search_share
+    from meshret.procedural.bodies import make_character
+
+    torch.set_num_threads(1)
+    target = make_character("obese", seed=1)
+    geo = _sink_geometry(target)
+    q_sunk, q_out, root = _sunk_left_arm(target, frames=4)
+
+    def inside(q):
+        return arm_sink_depths(rotation_6d_to_matrix(q), root, *geo, inside_share=True)
+
+    for tol in (0.0, 0.05, 0.2):
+        share = sink_search_share(q_sunk, q_out, root, *geo, tol, 4)
+        assert torch.equal(share[..., 1], torch.zeros(1, 4))
+        levels = torch.stack([inside(arms_toward_copy(q_sunk, q_out, torch.full((1, 4, 2), k / 4)))[..., 0]
+                              for k in range(5)])  # (5, 1, T)
+        ok = levels <= inside(q_out)[..., 0] + tol
+        least = torch.where(ok.any(0), ok.float().argmax(0) / 4.0, torch.ones(1, 4))
+        assert torch.equal(share[..., 0], least)
+    assert (sink_search_share(q_sunk, q_out, root, *geo, 0.0, 4)[..., 0] > 0).all()
+    assert torch.equal(sink_search_share(q_out, q_sunk, root, *geo, 0.0, 4), torch.zeros(1, 4, 2))
+
+
+def test_place_arms_with_sink_search_takes_the_sunk_arm_out_as_far_as_the_search_says():
+    """Through :func:`place_arms` (the stage's own moves off, as in the guard test): the left arm is the
+    incoming one moved towards Copy's by the search's share, out of the body within the tolerance; the
+    right arm is the incoming one."""
+    from meshret.body_sdf import body_sdf
+    from meshret.nets.arm_placement import arm_sink_depths, arms_toward_copy, sink_search_share
+    from meshret.sensors import as_layout
+
+    src, tgt, target, q_sunk, q_copy, root, posed, smp = _sunk_arm_scene()
+    sdf = body_sdf(target)
+    still = dict(contact=False, passes=1, max_push=1e-9, stride=1)
+    out = place_arms(q_sunk, root, src, tgt, posed, as_layout("paper"), (smp.rows, smp.weights, smp.n_arm),
+                     PlacementOptions(**still, sink_share_search=0.02), sdf=sdf, q_copy=q_copy)
+    geo = _sink_geometry(target)
+    share = sink_search_share(q_sunk, q_copy, root, *geo, 0.02, 4)
+    assert (share[..., 0] > 0).all() and torch.equal(share[..., 1], torch.zeros_like(share[..., 1]))
+    expected = arms_toward_copy(q_sunk, q_copy, share)  # a constant share: the low-pass leaves it
+    assert torch.allclose(rotation_6d_to_matrix(out), rotation_6d_to_matrix(expected), atol=1e-5)
+    before = arm_sink_depths(rotation_6d_to_matrix(q_sunk), root, *geo, inside_share=True)[..., 0]
+    after = arm_sink_depths(rotation_6d_to_matrix(out), root, *geo, inside_share=True)[..., 0]
+    assert (before > 0.2).all() and (after <= 0.02 + 1e-6).all(), (before, after)
