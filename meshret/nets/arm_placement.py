@@ -132,11 +132,16 @@ class PlacementOptions:
     hand_pair_offset: str = "incoming"
 
     def __post_init__(self) -> None:
-        if self.hand_pair_offset not in ("source", "incoming"):
-            from ..errors import ConfigError
+        from ..errors import ConfigError
 
+        if self.hand_pair_offset not in ("source", "incoming"):
             raise ConfigError(f"placement.hand_pair_offset: expected 'source' or 'incoming', got "
                               f"{self.hand_pair_offset!r}")
+        if self.sink_share_search is not None and not 0.0 <= float(self.sink_share_search) < 1.0:
+            raise ConfigError(f"placement.sink_share_search: expected a share in [0, 1) or null, got "
+                              f"{self.sink_share_search!r}")
+        if int(self.sink_steps) < 1:
+            raise ConfigError(f"placement.sink_steps: expected a whole number of at least 1, got {self.sink_steps!r}")
 
 
 def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:

@@ -660,6 +660,16 @@ def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
     assert torch.allclose(half, 0.5 * (hand_pair_goals(W, goal, torch.ones(2, 5), offset) + goal), atol=1e-5)
 
 
+@pytest.mark.parametrize("bad, message", [({"sink_share_search": 1.5}, "sink_share_search: expected a share"),
+                                          ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
+                                          ({"sink_steps": 0}, "sink_steps: expected a whole number")])
+def test_sink_search_options_name_the_bad_key(bad, message):
+    from meshret.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        PlacementOptions(**bad)
+
+
 def test_hand_pair_offset_must_be_source_or_incoming():
     from meshret.errors import ConfigError
 
