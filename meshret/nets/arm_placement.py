@@ -38,6 +38,13 @@ two hands are together (a clap; ``hand_pair``), the two wrists' goals can keep t
 the mean of their displacements (:func:`hand_pair_goals`), so the push-out takes a clap out of a broad
 chest instead of parting the hands.
 
+After the passes, two guards compare each side's arm with Copy's in the distance grid
+(:func:`arm_sink_depths`, per side and strided frame): ``sink_guard`` / ``sink_share_guard`` put an arm
+sunk deeper than Copy's (mean depth, or share of samples inside) back towards Copy's in proportion to
+the excess (:func:`sink_back_share`); ``sink_share_search``, last, moves it back only by the least of
+``0, 1/n, …, 1`` of the way that leaves at most that share more of its samples inside than Copy's
+(:func:`sink_search_share`), so a contact the arm reaches from outside the body is kept.
+
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
 jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
 thigh for three frames, a fifth), so each frame first takes the strongest contact within
