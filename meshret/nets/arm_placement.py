@@ -536,6 +536,30 @@ def arms_toward_copy(q, q_copy, share):
     return torch.lerp(q, q_copy, weight)
 
 
+def arm_sample_depths(R, root, tgt: dict, rows, weights, n_arm: int, sdf, rest) -> torch.Tensor:
+    """(T, n_arm) how deep (cm, 0 outside) each arm sample is inside the target's body (batch of one;
+    arguments as :func:`arm_sink_depths`)."""
+    from ..kinematics import skinning_transforms
+
+    def depths(a: int, b: int):
+        fk = forward_kinematics(R[:, a:b], root[:, a:b], tgt["offsets"][:, None], CANONICAL_PARENTS)
+        posed = pose_sensors(rows[:, :n_arm], weights[:, :n_arm], R[:, a:b], root[:, a:b], tgt["offsets"],
+                             CANONICAL_PARENTS, frames=False, global_transforms=fk)
+        A_R, A_t = skinning_transforms(*fk, rest[:, None])
+        return sdf.push_depths(posed[0, :, :, 0], A_R[0], A_t[0], 0.0)[0]  # (b - a, n_arm)
+
+    return torch.cat(map_frame_ranges(depths, R.shape[1]), 0)
+
+
+def side_sink(depth: torch.Tensor, seg, inside_share: bool = False) -> torch.Tensor:
+    """(T, n_arm) :func:`arm_sample_depths` -> (1, T, 2) each side's mean depth (cm), or with
+    ``inside_share`` its share of samples inside (``seg``: :func:`arm_sample_segments`' segments)."""
+    if inside_share:
+        depth = (depth > 0).to(depth.dtype)
+    side = torch.stack([(seg // 2) == i for i in range(len(SIDES))], 0).to(depth.dtype)  # (2, n_arm)
+    return (depth @ side.T / side.sum(-1).clamp(min=1.0))[None]
+
+
 def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, inside_share: bool = False
                     ) -> torch.Tensor:
     """(B, T, 2) each side's mean depth (cm, 0 outside) of the arm samples inside the target's body; with
@@ -547,20 +571,14 @@ def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, res
         seg: (n_arm,) :func:`arm_sample_segments`' segments (side = segment // 2); sdf: the target's
         :class:`~meshret.body_sdf.BodySDF`; rest: (B, 22, 3) rest joint positions.
     """
-    from ..kinematics import skinning_transforms
+    return side_sink(arm_sample_depths(R, root, tgt, rows, weights, n_arm, sdf, rest), seg, inside_share)
 
-    def depths(a: int, b: int):
-        fk = forward_kinematics(R[:, a:b], root[:, a:b], tgt["offsets"][:, None], CANONICAL_PARENTS)
-        posed = pose_sensors(rows[:, :n_arm], weights[:, :n_arm], R[:, a:b], root[:, a:b], tgt["offsets"],
-                             CANONICAL_PARENTS, frames=False, global_transforms=fk)
-        A_R, A_t = skinning_transforms(*fk, rest[:, None])
-        return sdf.push_depths(posed[0, :, :, 0], A_R[0], A_t[0], 0.0)[0]  # (b - a, n_arm)
 
-    depth = torch.cat(map_frame_ranges(depths, R.shape[1]), 0)
-    if inside_share:
-        depth = (depth > 0).to(depth.dtype)
-    side = torch.stack([(seg // 2) == i for i in range(len(SIDES))], 0).to(depth.dtype)  # (2, n_arm)
-    return (depth @ side.T / side.sum(-1).clamp(min=1.0))[None]
+def excess_share(depth, ref_depth, seg, limit: float, inside_share: bool = False) -> torch.Tensor:
+    """(1, T, 2) in [0, 1]: the excess of :func:`side_sink` of ``depth`` over that of ``ref_depth`` (both
+    (T, n_arm) :func:`arm_sample_depths`), divided by ``limit`` (1 at and beyond it, 0 where no deeper)."""
+    excess = side_sink(depth, seg, inside_share) - side_sink(ref_depth, seg, inside_share)
+    return (excess / max(float(limit), 1e-6)).clamp(0.0, 1.0)
 
 
 def sink_back_share(R, R_ref, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, limit: float,
@@ -569,9 +587,9 @@ def sink_back_share(R, R_ref, root, tgt: dict, rows, weights, n_arm: int, seg, s
     :func:`arm_sink_depths` (cm, or with ``inside_share`` the share of samples inside) over ``R_ref``'s,
     divided by ``limit`` (1 at and beyond it, 0 where ``R`` sinks no deeper). Arguments as
     :func:`arm_sink_depths`; ``R`` and ``R_ref`` (B, T, 22, 3, 3) on the same frames as ``root``."""
-    excess = (arm_sink_depths(R, root, tgt, rows, weights, n_arm, seg, sdf, rest, inside_share)
-              - arm_sink_depths(R_ref, root, tgt, rows, weights, n_arm, seg, sdf, rest, inside_share))
-    return (excess / max(float(limit), 1e-6)).clamp(0.0, 1.0)
+    geo = (tgt, rows, weights, n_arm, sdf, rest)
+    return excess_share(arm_sample_depths(R, root, *geo), arm_sample_depths(R_ref, root, *geo), seg, limit,
+                        inside_share)
 
 
 def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: PlacementOptions | None = None,
@@ -718,33 +736,36 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             pair=None if pair is None else (pair[0][:, a:b], None if pair[1] is None else pair[1][:, a:b])), T), 1)
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
-    if guards and q_copy is not None and seg is not None and rest is not None:
-        R_copy = rotation_6d_to_matrix(q_copy)
-        on = (lambda x: x[:, idx]) if strided else (lambda x: x)
+    if q_copy is None or seg is None or rest is None or not (guards or opts.sink_share_search is not None):
+        return matrix_to_6d(R)
+    on = (lambda x: x[:, idx]) if strided else (lambda x: x)
+    geo = (tgt, rows, weights, n_arm, sdf, rest)
+    copy_depth = arm_sample_depths(on(rotation_6d_to_matrix(q_copy)), on(root), *geo)  # read by both steps
+    if guards:
+        depth = arm_sample_depths(on(R), on(root), *geo)
         # (B, T', 2): the stronger of the guards set, per side and frame
-        share = torch.stack([sink_back_share(on(R), on(R_copy), on(root), tgt, rows, weights, n_arm, seg, sdf, rest,
-                                             limit, by_share) for limit, by_share in guards]).amax(0)
+        share = torch.stack([excess_share(depth, copy_depth, seg, limit, by_share) for limit, by_share in guards]).amax(0)
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
-    if opts.sink_share_search is not None and q_copy is not None and seg is not None and rest is not None:
-        on = (lambda x: x[:, idx]) if strided else (lambda x: x)
+    if opts.sink_share_search is not None:
         share = sink_search_share(on(matrix_to_6d(R)), on(q_copy), on(root), tgt, rows, weights, n_arm, seg, sdf,
-                                  rest, float(opts.sink_share_search), int(opts.sink_steps))
+                                  rest, float(opts.sink_share_search), int(opts.sink_steps), copy_depth)
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
     return matrix_to_6d(R)
 
 
 def sink_search_share(q, q_copy, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, tolerance: float,
-                      steps: int) -> torch.Tensor:
+                      steps: int, copy_depth: torch.Tensor | None = None) -> torch.Tensor:
     """(B, T, 2): per side and frame the least share ``k / steps`` (k = 0..steps) of the way from ``q`` to
     Copy's ``q_copy`` (:func:`arms_toward_copy`) at which the arm's share of samples inside the body
     (:func:`arm_sink_depths` with ``inside_share``) exceeds Copy's by at most ``tolerance`` (1 where no
-    share does). ``q``, ``q_copy``: (B, T, 22, 6); the other arguments as :func:`arm_sink_depths`."""
+    share does). ``q``, ``q_copy``: (B, T, 22, 6); ``copy_depth``: Copy's (T, n_arm)
+    :func:`arm_sample_depths` if the caller has it; the other arguments as :func:`arm_sink_depths`."""
     def inside(x, r):
         return arm_sink_depths(rotation_6d_to_matrix(x), r, tgt, rows, weights, n_arm, seg, sdf, rest, True)
 
-    bar = inside(q_copy, root) + tolerance
+    bar = (inside(q_copy, root) if copy_depth is None else side_sink(copy_depth, seg, True)) + tolerance
     ok = inside(q, root) <= bar
     share = torch.zeros(q.shape[:2] + (len(SIDES),), dtype=q.dtype, device=q.device)
     need = (~ok).any(-1).any(0).nonzero()[:, 0]  # the frames where an arm is deeper than the bar
