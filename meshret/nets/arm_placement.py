@@ -43,7 +43,9 @@ After the passes, two guards compare each side's arm with Copy's in the distance
 sunk deeper than Copy's (mean depth, or share of samples inside) back towards Copy's in proportion to
 the excess (:func:`sink_back_share`); ``sink_share_search``, last, moves it back only by the least of
 ``0, 1/n, …, 1`` of the way that leaves at most that share more of its samples inside than Copy's
-(:func:`sink_search_share`), so a contact the arm reaches from outside the body is kept.
+(:func:`sink_search_share`), so a contact the arm reaches from outside the body is kept. With
+``correction_sigma`` the stage's whole change to the incoming pose is low-passed at the very end
+(:func:`smooth_correction`; off in the bundled recipe: it costs held-out contacts).
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
 jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
@@ -137,6 +139,11 @@ class PlacementOptions:
     #: what offset a pair of hands keeps: ``"source"`` the source's (scaled), ``"incoming"`` the one the
     #: incoming pose (Copy's, or the network's) has at each pass: the two wrists only move together
     hand_pair_offset: str = "incoming"
+    #: frames, or None (off): last of all, the stage's change to the incoming rotations (output minus
+    #: incoming, in 6D, per joint) is low-passed over time with a Gaussian of this many frames and put
+    #: back on the incoming pose: the incoming motion's own detail is kept, what the per-frame solves and
+    #: searches add frame to frame (the jitter the stage adds) is smoothed
+    correction_sigma: float | None = None
 
     def __post_init__(self) -> None:
         from ..errors import ConfigError
@@ -147,6 +154,8 @@ class PlacementOptions:
         if self.sink_share_search is not None and not 0.0 <= float(self.sink_share_search) < 1.0:
             raise ConfigError(f"placement.sink_share_search: expected a share in [0, 1) or null, got "
                               f"{self.sink_share_search!r}")
+        if self.correction_sigma is not None and not float(self.correction_sigma) >= 0.0:
+            raise ConfigError(f"placement.correction_sigma: expected frames >= 0 or null, got {self.correction_sigma!r}")
         if int(self.sink_steps) < 1:
             raise ConfigError(f"placement.sink_steps: expected a whole number of at least 1, got {self.sink_steps!r}")
 
@@ -737,7 +746,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
     if q_copy is None or seg is None or rest is None or not (guards or opts.sink_share_search is not None):
-        return matrix_to_6d(R)
+        return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
     geo = (tgt, rows, weights, n_arm, sdf, rest)
     copy_depth = arm_sample_depths(on(rotation_6d_to_matrix(q_copy)), on(root), *geo)  # read by both steps
@@ -752,7 +761,16 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
                                   rest, float(opts.sink_share_search), int(opts.sink_steps), copy_depth)
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
-    return matrix_to_6d(R)
+    return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
+
+
+def smooth_correction(q_in: torch.Tensor, q_out: torch.Tensor, sigma: float | None) -> torch.Tensor:
+    """(B, T, 22, 6) the incoming and the placed rotations -> the placed ones with their change from the
+    incoming low-passed over T (``q_in + gaussian_smooth(q_out − q_in, sigma)`` in 6D, re-orthonormalised);
+    ``q_out`` as it is (bit for bit) for ``sigma`` None or 0."""
+    if not sigma:
+        return q_out
+    return matrix_to_6d(rotation_6d_to_matrix(q_in + gaussian_smooth(q_out - q_in, float(sigma))))
 
 
 def sink_search_share(q, q_copy, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, tolerance: float,

@@ -662,7 +662,8 @@ def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
 
 @pytest.mark.parametrize("bad, message", [({"sink_share_search": 1.5}, "sink_share_search: expected a share"),
                                           ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
-                                          ({"sink_steps": 0}, "sink_steps: expected a whole number")])
+                                          ({"sink_steps": 0}, "sink_steps: expected a whole number"),
+                                          ({"correction_sigma": -1.0}, "correction_sigma: expected frames")])
 def test_sink_search_options_name_the_bad_key(bad, message):
     from meshret.errors import ConfigError
 
@@ -797,3 +798,39 @@ def test_place_arms_with_sink_search_takes_the_sunk_arm_out_as_far_as_the_search
     before = arm_sink_depths(rotation_6d_to_matrix(q_sunk), root, *geo, inside_share=True)[..., 0]
     after = arm_sink_depths(rotation_6d_to_matrix(out), root, *geo, inside_share=True)[..., 0]
     assert (before > 0.2).all() and (after <= 0.02 + 1e-6).all(), (before, after)
+
+
+def test_smooth_correction_low_passes_the_change_and_keeps_the_incoming_motion():
+    """The stage's change to the incoming pose is low-passed over time: a frame-to-frame noisy correction on
+    the left arm loses most of its second difference, a constant one comes through as it is, joints the
+    stage did not change keep the incoming rotations, and sigma None or 0 gives the placed pose bit for bit."""
+    from meshret.nets.arm_placement import smooth_correction
+
+    T = 40
+    t = torch.linspace(0.0, 1.0, T)[:, None, None]
+    base = torch.randn(1, 22, 3, generator=torch.Generator().manual_seed(1)) * 0.4
+    R_in = _random_rotations(1, 1, 22) @ __import__("roma").rotvec_to_rotmat(base * t)[None]  # (1, T, 22, 3, 3)
+    q_in = matrix_to_6d(R_in)
+    noise = 0.15 * torch.randn(T, 3, generator=torch.Generator().manual_seed(2))
+    steady = torch.tensor([0.3, -0.2, 0.1])
+    R_out = R_in.clone()
+    arm, fore = JOINT_INDEX["LeftArm"], JOINT_INDEX["LeftForeArm"]
+    R_out[0, :, arm] = __import__("roma").rotvec_to_rotmat(steady + noise) @ R_in[0, :, arm]
+    q_out = matrix_to_6d(R_out)
+    q_out[0, :, fore] = q_in[0, :, fore] + torch.tensor([0.05, -0.02, 0.01, 0.0, 0.03, -0.04])  # constant in 6D
+    for off in (None, 0.0):
+        assert smooth_correction(q_in, q_out, off) is q_out
+    res = smooth_correction(q_in, q_out, 3.0)
+    untouched = [j for j in range(22) if j not in (arm, fore)]
+    assert torch.allclose(res[:, :, untouched], q_in[:, :, untouched], atol=1e-6)
+    constant = matrix_to_6d(rotation_6d_to_matrix(q_out[:, :, fore]))
+    assert torch.allclose(res[:, :, fore], constant, atol=1e-5)
+
+    def roughness(q):
+        d = q[0, :, arm] - q_in[0, :, arm]
+        return float((d[2:] - 2 * d[1:-1] + d[:-2]).norm(dim=-1).mean())
+
+    assert roughness(res) < 0.2 * roughness(q_out), (roughness(res), roughness(q_out))
+    # the steady part of the correction stays: the mean change over the clip is kept
+    assert torch.allclose((res - q_in)[0, 5:-5, arm].mean(0), (q_out - q_in)[0, 5:-5, arm].mean(0), atol=0.04)
+
