@@ -43,8 +43,11 @@ After the passes, two guards compare each side's arm with Copy's in the distance
 sunk deeper than Copy's (mean depth, or share of samples inside) back towards Copy's in proportion to
 the excess (:func:`sink_back_share`); ``sink_share_search``, last, moves it back only by the least of
 ``0, 1/n, …, 1`` of the way that leaves at most that share more of its samples inside than Copy's
-(:func:`sink_search_share`), so a contact the arm reaches from outside the body is kept. With
-``correction_sigma`` the stage's whole change to the incoming pose is low-passed at the very end
+(:func:`sink_search_share`), so a contact the arm reaches from outside the body is kept. Last,
+``direction_search`` turns the two arms back towards Copy's by the least pair of such shares that leaves
+the hands pointing (to the head, to each other) no more than that cosine further from the source's
+directions than Copy's (:func:`direction_search_share`; with ``direction_spares_contacts`` not where a
+hand holds a source contact). With ``correction_sigma`` the stage's whole change to the incoming pose is low-passed at the very end
 (:func:`smooth_correction`; off in the bundled recipe: it costs held-out contacts).
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
@@ -144,6 +147,14 @@ class PlacementOptions:
     #: back on the incoming pose: the incoming motion's own detail is kept, what the per-frame solves and
     #: searches add frame to frame (the jitter the stage adds) is smoothed
     correction_sigma: float | None = None
+    #: cosine, or None (off): last before ``correction_sigma``, the arms go back towards Copy's by the least
+    #: shares of ``0, 1/n, …, 1`` of the way (``n`` = ``sink_steps``; both sides searched together) at which
+    #: the frame's hand directions (hand → head, hand → hand, against the source's: what the
+    #: hand-direction cosine compares) are at most this below Copy's (low-passed; needs ``q_copy``)
+    direction_search: float | None = None
+    #: with ``direction_search``: its share is scaled by ``1 − α`` per side (α: step 1's contact strength
+    #: of that hand), so a hand held on a source contact keeps the contact's place
+    direction_spares_contacts: bool = False
 
     def __post_init__(self) -> None:
         from ..errors import ConfigError
@@ -156,6 +167,9 @@ class PlacementOptions:
                               f"{self.sink_share_search!r}")
         if self.correction_sigma is not None and not float(self.correction_sigma) >= 0.0:
             raise ConfigError(f"placement.correction_sigma: expected frames >= 0 or null, got {self.correction_sigma!r}")
+        if self.direction_search is not None and not 0.0 <= float(self.direction_search) <= 2.0:
+            raise ConfigError(f"placement.direction_search: expected a cosine tolerance in [0, 2] or null, got "
+                              f"{self.direction_search!r}")
         if int(self.sink_steps) < 1:
             raise ConfigError(f"placement.sink_steps: expected a whole number of at least 1, got {self.sink_steps!r}")
 
@@ -745,23 +759,103 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             pair=None if pair is None else (pair[0][:, a:b], None if pair[1] is None else pair[1][:, a:b])), T), 1)
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
-    if q_copy is None or seg is None or rest is None or not (guards or opts.sink_share_search is not None):
-        return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
-    geo = (tgt, rows, weights, n_arm, sdf, rest)
-    copy_depth = arm_sample_depths(on(rotation_6d_to_matrix(q_copy)), on(root), *geo)  # read by both steps
-    if guards:
-        depth = arm_sample_depths(on(R), on(root), *geo)
-        # (B, T', 2): the stronger of the guards set, per side and frame
-        share = torch.stack([excess_share(depth, copy_depth, seg, limit, by_share) for limit, by_share in guards]).amax(0)
+    if q_copy is not None and seg is not None and rest is not None and (guards or opts.sink_share_search is not None):
+        geo = (tgt, rows, weights, n_arm, sdf, rest)
+        copy_depth = arm_sample_depths(on(rotation_6d_to_matrix(q_copy)), on(root), *geo)  # read by both steps
+        if guards:
+            depth = arm_sample_depths(on(R), on(root), *geo)
+            # (B, T', 2): the stronger of the guards set, per side and frame
+            share = torch.stack([excess_share(depth, copy_depth, seg, limit, by_share)
+                                 for limit, by_share in guards]).amax(0)
+            share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+            R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
+        if opts.sink_share_search is not None:
+            share = sink_search_share(on(matrix_to_6d(R)), on(q_copy), on(root), tgt, rows, weights, n_arm, seg,
+                                      sdf, rest, float(opts.sink_share_search), int(opts.sink_steps), copy_depth)
+            share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+            R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
+    if opts.direction_search is not None and q_copy is not None:
+        share = direction_search_share(on(matrix_to_6d(R)), on(q_copy), src["offsets"], tgt["offsets"],
+                                       float(opts.direction_search), int(opts.sink_steps))
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
-        R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
-    if opts.sink_share_search is not None:
-        share = sink_search_share(on(matrix_to_6d(R)), on(q_copy), on(root), tgt, rows, weights, n_arm, seg, sdf,
-                                  rest, float(opts.sink_share_search), int(opts.sink_steps), copy_depth)
-        share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+        if opts.direction_spares_contacts:  # a hand held on a source contact stays where the contact put it
+            share = share * (1.0 - alpha.clamp(0.0, 1.0))
         R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
     return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
+
+
+def hand_direction_vectors(q, offsets) -> torch.Tensor:
+    """(B, T, 22, 6) local rotations on a skeleton of (B, 22, 3) offsets (cm) -> (B, T, 3, 3): left hand →
+    head, right hand → head, left hand → right hand (the vectors the hand-direction cosine compares;
+    root-free: only their directions are read)."""
+    _, p = forward_kinematics(rotation_6d_to_matrix(q), q.new_zeros(q.shape[:2] + (3,)), offsets[:, None],
+                              CANONICAL_PARENTS)
+    lh, rh, head = (p[:, :, JOINT_INDEX[n]] for n in ("LeftHand", "RightHand", "Head"))
+    return torch.stack([head - lh, head - rh, rh - lh], 2)
+
+
+def direction_score(vectors: torch.Tensor, source_vectors: torch.Tensor) -> torch.Tensor:
+    """(B, T, 3, 3) hand vectors and the source's -> (B, T) the mean cosine of the three with the source's
+    (the hand-direction cosine of one frame)."""
+    return F.cosine_similarity(vectors, source_vectors, dim=-1, eps=1e-6).mean(-1)
+
+
+ARM_CHAIN = ("Shoulder", "Arm", "ForeArm", "Hand")  #: the joints :func:`arms_toward_copy` moves, parents first
+
+
+def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels) -> torch.Tensor:
+    """(2, L, B, T, 3) each hand's position (root-free, cm) with its arm moved ``levels`` (L,) of the way
+    to Copy's (:func:`arms_toward_copy`, one side at a time): only the four arm joints are re-posed, from
+    the fixed global transform of the shoulder's parent (``g_rot``, ``g_pos``: the pose ``q``'s)."""
+    out = []
+    w = levels.to(q.dtype).reshape(-1, 1, 1, 1, 1)
+    for side in SIDES:
+        idx = [JOINT_INDEX[f"{side}{n}"] for n in ARM_CHAIN]
+        parent = CANONICAL_PARENTS[idx[0]]
+        R = rotation_6d_to_matrix(torch.lerp(q[:, :, idx][None], q_copy[:, :, idx][None], w))  # (L, B, T, 4, 3, 3)
+        G, x = g_rot[None, :, :, parent], g_pos[None, :, :, parent]
+        for i, j in enumerate(idx):
+            x = x + (G @ offsets[None, :, None, j, :, None])[..., 0]
+            G = G @ R[..., i, :, :]
+        out.append(x)
+    return torch.stack(out)
+
+
+def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float, steps: int) -> torch.Tensor:
+    """(B, T, 2): per frame the shares ``(left, right)``, each of ``0, 1/steps, …, 1``, of the way from ``q``
+    to Copy's ``q_copy`` (:func:`arms_toward_copy`) with the least sum (then the least larger one) at which
+    the frame's hand directions (:func:`direction_score` against the source's, ``q_copy`` on
+    ``src_offsets``) are at most ``tolerance`` below Copy's on the target; (1, 1) where none is; (0, 0)
+    where ``q`` is. The pair is searched together because the hand → hand vector reads both arms.
+    ``q``, ``q_copy``: (B, T, 22, 6); offsets (B, 22, 3) cm."""
+    v_src = hand_direction_vectors(q_copy, src_offsets)
+    bar = direction_score(hand_direction_vectors(q_copy, tgt_offsets), v_src) - tolerance
+    ok = direction_score(hand_direction_vectors(q, tgt_offsets), v_src) >= bar
+    share = torch.zeros(q.shape[:2] + (len(SIDES),), dtype=q.dtype, device=q.device)
+    need = (~ok).any(0).nonzero()[:, 0]  # the frames where the hands point away
+    if len(need) == 0:
+        return share
+    q_n, c_n, v_n, bar_n = q[:, need], q_copy[:, need], v_src[:, need], bar[:, need]
+    n = max(int(steps), 1)
+    levels = torch.arange(n + 1, dtype=q.dtype, device=q.device) / n
+    g_rot, g_pos = forward_kinematics(rotation_6d_to_matrix(q_n), q_n.new_zeros(q_n.shape[:2] + (3,)),
+                                      tgt_offsets[:, None], CANONICAL_PARENTS)
+    head = g_pos[:, :, JOINT_INDEX["Head"]]
+    hands = _hands_at_levels(q_n, c_n, g_rot, g_pos, tgt_offsets, levels)  # (2, L, B, t, 3)
+    left, right = hands[0][:, None], hands[1][None]  # (L, 1, ...) and (1, L, ...): every pair of levels
+    vectors = torch.stack(torch.broadcast_tensors(head - left, head - right, right - left), -2)  # (L, L, B, t, 3, 3)
+    clear = direction_score(vectors, v_n) >= bar_n  # (L, L, B, t)
+    order = sorted(((a, b) for a in range(n + 1) for b in range(n + 1) if a + b > 0),
+                   key=lambda ab: (ab[0] + ab[1], max(ab)))[:-1]  # (n, n) is Copy: the fallback
+    found = torch.ones(bar_n.shape + (len(SIDES),), dtype=q.dtype, device=q.device)
+    open_ = ~ok[:, need]
+    for a, b in order:  # the first clear pair in the order wins
+        hit = open_ & clear[a, b]
+        found = torch.where(hit[..., None], torch.stack([levels[a], levels[b]]).expand_as(found), found)
+        open_ = open_ & ~hit
+    share[:, need] = torch.where(ok[:, need][..., None], torch.zeros_like(found), found)
+    return share
 
 
 def smooth_correction(q_in: torch.Tensor, q_out: torch.Tensor, sigma: float | None) -> torch.Tensor:

@@ -137,19 +137,27 @@ def test_place_arms_leaves_a_pose_without_contacts_or_penetration_unchanged():
     assert torch.allclose(rotation_6d_to_matrix(out), R, atol=1e-4)
 
 
-def test_place_arms_holds_a_generated_hand_contact_on_another_body(tiny_library):
-    """A generated hand-on-chest clip (a hand-body contact, solved on the performer's own mesh) put on
-    another generated body: Copy loosens the contact; placement brings the contact error down, keeps the
-    torso's rotations exactly and the frame count."""
-    from meshret.evaluate import EVAL_FPS, MetricGeometry, pair_rows
+def _hand_on_chest_pair(tiny_library):
+    """The generated hand-on-chest clip (a hand-body contact solved on its performer's mesh) at the
+    evaluation rate, its performer and another generated body: ``(motion, source, target)``."""
+    from meshret.evaluate import EVAL_FPS
     from meshret.motion import Motion
-    from meshret.retarget import Retargeter
 
     torch.set_num_threads(1)
     clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
     source = tiny_library.characters[clip.character]
     target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
-    motion = Motion(clip.root, clip.rotations, clip.fps).resample(EVAL_FPS)
+    return Motion(clip.root, clip.rotations, clip.fps).resample(EVAL_FPS), source, target
+
+
+def test_place_arms_holds_a_generated_hand_contact_on_another_body(tiny_library):
+    """A generated hand-on-chest clip (a hand-body contact, solved on the performer's own mesh) put on
+    another generated body: Copy loosens the contact; placement brings the contact error down, keeps the
+    torso's rotations exactly and the frame count."""
+    from meshret.evaluate import MetricGeometry, pair_rows
+    from meshret.retarget import Retargeter
+
+    motion, source, target = _hand_on_chest_pair(tiny_library)
     copy = Retargeter.copy()
     out = {"Copy": copy.retarget(motion, source, target), "placed": copy.retarget(motion, source, target, place_arms=True)}
     rows = pair_rows(motion, source, target, out, geometry=MetricGeometry("paper"), penetration_stride=10)
@@ -663,7 +671,8 @@ def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
 @pytest.mark.parametrize("bad, message", [({"sink_share_search": 1.5}, "sink_share_search: expected a share"),
                                           ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
                                           ({"sink_steps": 0}, "sink_steps: expected a whole number"),
-                                          ({"correction_sigma": -1.0}, "correction_sigma: expected frames")])
+                                          ({"correction_sigma": -1.0}, "correction_sigma: expected frames"),
+                                          ({"direction_search": -0.1}, "direction_search: expected a cosine")])
 def test_sink_search_options_name_the_bad_key(bad, message):
     from meshret.errors import ConfigError
 
@@ -834,3 +843,91 @@ def test_smooth_correction_low_passes_the_change_and_keeps_the_incoming_motion()
     # the steady part of the correction stays: the mean change over the clip is kept
     assert torch.allclose((res - q_in)[0, 5:-5, arm].mean(0), (q_out - q_in)[0, 5:-5, arm].mean(0), atol=0.04)
 
+
+
+
+def test_direction_search_goes_back_towards_copy_only_as_far_as_the_hand_directions_ask():
+    """Copy on the source's own skeleton points the hands exactly as the source does (the metric's cosine
+    1); with the left arm swung away the search gives, per frame, the pair of shares with the least sum
+    (then the least larger one) whose hand-direction cosine (read again here with the metric) is within
+    the tolerance of Copy's: the left side moves, the right one, already Copy's, keeps 0."""
+    import roma
+
+    from meshret.metrics.posture import hand_direction_cosine_per_frame
+    from meshret.nets.arm_placement import arms_toward_copy, direction_search_share
+    from meshret.procedural.bodies import make_character
+
+    char = make_character("average", seed=0)
+    parents = torch.tensor([max(p, 0) for p in CANONICAL_PARENTS])
+    offsets = (char.rest_joints - torch.where(torch.tensor([p >= 0 for p in CANONICAL_PARENTS])[:, None],
+                                              char.rest_joints[parents], torch.zeros(3)))[None]
+    T = 6
+    R_copy = _random_rotations(1, T, 22, scale=0.3, seed=5)
+    q_copy = matrix_to_6d(R_copy)
+    R_swung = R_copy.clone()
+    turn = roma.rotvec_to_rotmat(torch.linspace(0.4, 1.6, T)[:, None] * torch.tensor([0.0, 0.0, 1.0]))
+    R_swung[0, :, JOINT_INDEX["LeftArm"]] = turn @ R_copy[0, :, JOINT_INDEX["LeftArm"]]
+    q = matrix_to_6d(R_swung)
+
+    def joints(x):
+        _, p = forward_kinematics(rotation_6d_to_matrix(x), torch.zeros(1, T, 3), offsets[:, None], CANONICAL_PARENTS)
+        return p
+
+    def score(x):
+        return hand_direction_cosine_per_frame(joints(q_copy), joints(x))[0]
+
+    assert torch.allclose(score(q_copy), torch.ones(T), atol=1e-5)
+    order = sorted(((a, b) for a in range(5) for b in range(5)), key=lambda ab: (ab[0] + ab[1], max(ab)))
+    for tol in (0.01, 0.05):
+        share = direction_search_share(q, q_copy, offsets, offsets, tol, 4)
+        for t in range(T):
+            expected = next(((a / 4, b / 4) for a, b in order if float(score(arms_toward_copy(
+                q, q_copy, torch.tensor([a / 4, b / 4]).expand(1, T, 2)))[t]) >= 1.0 - tol - 1e-6), (1.0, 1.0))
+            assert tuple(share[0, t].tolist()) == expected, (t, share[0, t], expected)
+        assert (share[..., 0] > 0).any() and torch.equal(share[..., 1], torch.zeros(1, T))
+    assert torch.equal(direction_search_share(q_copy, q_copy, offsets, offsets, 0.0, 4), torch.zeros(1, T, 2))
+
+
+def test_place_arms_with_direction_search_turns_the_swung_arm_back_as_far_as_the_search_says():
+    """Through :func:`place_arms` (the stage's own moves off): an incoming left arm swung into the torso
+    against the source's and Copy's T-pose goes back towards Copy's by the searched shares, and its hands
+    then point as Copy's do (the metric's cosine within the tolerance), which the incoming ones did not."""
+    from meshret.metrics.posture import hand_direction_cosine_per_frame
+    from meshret.nets.arm_placement import arms_toward_copy, direction_search_share
+    from meshret.sensors import as_layout
+
+    src, tgt, target, q_sunk, q_copy, root, posed, smp = _sunk_arm_scene()
+    still = dict(contact=False, passes=1, max_push=1e-9, stride=1, sigma=0.0)
+    out = place_arms(q_sunk, root, src, tgt, posed, as_layout("paper"), None,
+                     PlacementOptions(**still, direction_search=0.02), q_copy=q_copy)
+    share = direction_search_share(q_sunk, q_copy, src["offsets"], tgt["offsets"], 0.02, 4)
+    assert (share[..., 0] > 0).all() and torch.equal(share[..., 1], torch.zeros_like(share[..., 1]))
+    assert torch.allclose(rotation_6d_to_matrix(out), rotation_6d_to_matrix(arms_toward_copy(q_sunk, q_copy, share)),
+                          atol=1e-5)
+
+    def joints(q, offsets):
+        return forward_kinematics(rotation_6d_to_matrix(q), root, offsets[:, None], CANONICAL_PARENTS)[1]
+
+    source = joints(q_copy, src["offsets"])
+    copy, before, after = (hand_direction_cosine_per_frame(source, joints(q, tgt["offsets"]))
+                           for q in (q_copy, q_sunk, out))
+    assert (before < copy - 0.02).all() and (after >= copy - 0.02 - 1e-5).all(), (copy, before, after)
+
+
+def test_direction_search_spares_a_hand_held_on_a_contact(tiny_library):
+    """A generated hand-on-chest clip on another generated body: at tolerance 0 the direction search alone
+    takes the held hand back to Copy's place (the contact lost again); with ``direction_spares_contacts``
+    the hand keeps the place the contact transfer gave it (contact error within 10 % of the placement's)."""
+    from meshret.evaluate import MetricGeometry, pair_rows
+    from meshret.retarget import Retargeter
+
+    motion, source, target = _hand_on_chest_pair(tiny_library)
+    copy = Retargeter.copy()
+    out = {"placed": copy.retarget(motion, source, target, place_arms=True),
+           "search": copy.retarget(motion, source, target, place_arms={"direction_search": 0.0}),
+           "spared": copy.retarget(motion, source, target,
+                                   place_arms={"direction_search": 0.0, "direction_spares_contacts": True})}
+    rows = pair_rows(motion, source, target, out, geometry=MetricGeometry("paper"), penetration_stride=10)
+    err = {k: rows[k]["contact_error"]["value"] for k in out}
+    assert err["search"] > 3.0 * err["placed"], err
+    assert err["spared"] <= 1.1 * err["placed"] + 1e-3, err
