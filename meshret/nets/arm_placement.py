@@ -72,6 +72,7 @@ import torch.nn.functional as F
 
 from ..frame_threads import map_frame_ranges
 from ..kinematics import forward_kinematics
+from ..metrics.posture import hand_vectors
 from ..rotations import matrix_to_6d, rotation_6d_to_matrix, shortest_arc_rotation
 from ..sensors import pose_sensors
 from ..sensors.samples import proxy_signed_distance
@@ -547,6 +548,9 @@ def hand_sensor_sides(coords: torch.Tensor, bones, hands: torch.Tensor) -> list[
             for side in SIDES]
 
 
+ARM_CHAIN = ("Shoulder", "Arm", "ForeArm", "Hand")  #: the joints :func:`arms_toward_copy` moves, parents first
+
+
 def arms_toward_copy(q, q_copy, share):
     """(B, T, 22, 6) rotations with each side's arm joints (shoulder, upper arm, forearm, hand) moved back
     towards Copy's ``q_copy`` (B, T, 22, 6) by ``share`` (B, T, 2) per side (0: ``q``, 1: ``q_copy``),
@@ -554,7 +558,7 @@ def arms_toward_copy(q, q_copy, share):
     ends: a share of 0 gives ``q``, 1 gives ``q_copy`` bit for bit (``torch.lerp``)."""
     weight = torch.zeros(q.shape[:3] + (1,), dtype=q.dtype, device=q.device)
     for i, side in enumerate(SIDES):
-        for name in ("Shoulder", "Arm", "ForeArm", "Hand"):
+        for name in ARM_CHAIN:
             weight[:, :, JOINT_INDEX[f"{side}{name}"], 0] = share[:, :, i]
     return torch.lerp(q, q_copy, weight)
 
@@ -785,23 +789,17 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
 
 
-def hand_direction_vectors(q, offsets) -> torch.Tensor:
-    """(B, T, 22, 6) local rotations on a skeleton of (B, 22, 3) offsets (cm) -> (B, T, 3, 3): left hand →
-    head, right hand → head, left hand → right hand (the vectors the hand-direction cosine compares;
-    root-free: only their directions are read)."""
-    _, p = forward_kinematics(rotation_6d_to_matrix(q), q.new_zeros(q.shape[:2] + (3,)), offsets[:, None],
+def root_free_pose(q, offsets):
+    """(B, T, 22, 6) local rotations on a skeleton of (B, 22, 3) offsets (cm) -> the global rotations
+    (B, T, 22, 3, 3) and positions (B, T, 22, 3) with the root at the origin (what the hand directions read)."""
+    return forward_kinematics(rotation_6d_to_matrix(q), q.new_zeros(q.shape[:2] + (3,)), offsets[:, None],
                               CANONICAL_PARENTS)
-    lh, rh, head = (p[:, :, JOINT_INDEX[n]] for n in ("LeftHand", "RightHand", "Head"))
-    return torch.stack([head - lh, head - rh, rh - lh], 2)
 
 
 def direction_score(vectors: torch.Tensor, source_vectors: torch.Tensor) -> torch.Tensor:
     """(B, T, 3, 3) hand vectors and the source's -> (B, T) the mean cosine of the three with the source's
     (the hand-direction cosine of one frame)."""
     return F.cosine_similarity(vectors, source_vectors, dim=-1, eps=1e-6).mean(-1)
-
-
-ARM_CHAIN = ("Shoulder", "Arm", "ForeArm", "Hand")  #: the joints :func:`arms_toward_copy` moves, parents first
 
 
 def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels) -> torch.Tensor:
@@ -829,9 +827,10 @@ def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float
     ``src_offsets``) are at most ``tolerance`` below Copy's on the target; (1, 1) where none is; (0, 0)
     where ``q`` is. The pair is searched together because the hand → hand vector reads both arms.
     ``q``, ``q_copy``: (B, T, 22, 6); offsets (B, 22, 3) cm."""
-    v_src = hand_direction_vectors(q_copy, src_offsets)
-    bar = direction_score(hand_direction_vectors(q_copy, tgt_offsets), v_src) - tolerance
-    ok = direction_score(hand_direction_vectors(q, tgt_offsets), v_src) >= bar
+    v_src = hand_vectors(root_free_pose(q_copy, src_offsets)[1])
+    bar = direction_score(hand_vectors(root_free_pose(q_copy, tgt_offsets)[1]), v_src) - tolerance
+    g_rot, g_pos = root_free_pose(q, tgt_offsets)
+    ok = direction_score(hand_vectors(g_pos), v_src) >= bar
     share = torch.zeros(q.shape[:2] + (len(SIDES),), dtype=q.dtype, device=q.device)
     need = (~ok).any(0).nonzero()[:, 0]  # the frames where the hands point away
     if len(need) == 0:
@@ -839,11 +838,11 @@ def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float
     q_n, c_n, v_n, bar_n = q[:, need], q_copy[:, need], v_src[:, need], bar[:, need]
     n = max(int(steps), 1)
     levels = torch.arange(n + 1, dtype=q.dtype, device=q.device) / n
-    g_rot, g_pos = forward_kinematics(rotation_6d_to_matrix(q_n), q_n.new_zeros(q_n.shape[:2] + (3,)),
-                                      tgt_offsets[:, None], CANONICAL_PARENTS)
+    g_rot, g_pos = g_rot[:, need], g_pos[:, need]
     head = g_pos[:, :, JOINT_INDEX["Head"]]
     hands = _hands_at_levels(q_n, c_n, g_rot, g_pos, tgt_offsets, levels)  # (2, L, B, t, 3)
     left, right = hands[0][:, None], hands[1][None]  # (L, 1, ...) and (1, L, ...): every pair of levels
+    # metrics.posture.hand_vectors' three vectors, for every pair of levels at once
     vectors = torch.stack(torch.broadcast_tensors(head - left, head - right, right - left), -2)  # (L, L, B, t, 3, 3)
     clear = direction_score(vectors, v_n) >= bar_n  # (L, L, B, t)
     order = sorted(((a, b) for a in range(n + 1) for b in range(n + 1) if a + b > 0),

@@ -857,10 +857,7 @@ def test_direction_search_goes_back_towards_copy_only_as_far_as_the_hand_directi
     from meshret.nets.arm_placement import arms_toward_copy, direction_search_share
     from meshret.procedural.bodies import make_character
 
-    char = make_character("average", seed=0)
-    parents = torch.tensor([max(p, 0) for p in CANONICAL_PARENTS])
-    offsets = (char.rest_joints - torch.where(torch.tensor([p >= 0 for p in CANONICAL_PARENTS])[:, None],
-                                              char.rest_joints[parents], torch.zeros(3)))[None]
+    offsets = make_character("average", seed=0).skeleton.offsets[None]
     T = 6
     R_copy = _random_rotations(1, T, 22, scale=0.3, seed=5)
     q_copy = matrix_to_6d(R_copy)
