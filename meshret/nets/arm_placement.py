@@ -156,6 +156,10 @@ class PlacementOptions:
     #: with ``direction_search``: its share is scaled by ``1 − α`` per side (α: step 1's contact strength
     #: of that hand), so a hand held on a source contact keeps the contact's place
     direction_spares_contacts: bool = False
+    #: frames, or None (off): each pass's elbow hints have their swivel about the shoulder → wrist-goal
+    #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
+    #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
+    swivel_sigma: float | None = None
 
     def __post_init__(self) -> None:
         from ..errors import ConfigError
@@ -171,6 +175,8 @@ class PlacementOptions:
         if self.direction_search is not None and not 0.0 <= float(self.direction_search) <= 2.0:
             raise ConfigError(f"placement.direction_search: expected a cosine tolerance in [0, 2] or null, got "
                               f"{self.direction_search!r}")
+        if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
+            raise ConfigError(f"placement.swivel_sigma: expected frames >= 0 or null, got {self.swivel_sigma!r}")
         if int(self.sink_steps) < 1:
             raise ConfigError(f"placement.sink_steps: expected a whole number of at least 1, got {self.sink_steps!r}")
 
@@ -758,9 +764,15 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if n_pass < opts.contact_passes:
             alpha = gaussian_smooth(alpha, opts.sigma)
         moves = (wrist, elbow, contact, alpha[..., None])
-        R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
-            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves),
-            pair=None if pair is None else (pair[0][:, a:b], None if pair[1] is None else pair[1][:, a:b])), T), 1)
+        if opts.swivel_sigma:  # the goals over the whole clip first: the swivel is low-passed across frames
+            goal, hint = _pass_targets(g_pos, *moves, pair=pair)
+            hint = smooth_swivel(g_pos, goal, hint, float(opts.swivel_sigma))
+            R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos, goal=goal, hint=hint: solve_arms(
+                R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b]), T), 1)
+        else:
+            R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
+                R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves),
+                pair=None if pair is None else (pair[0][:, a:b], None if pair[1] is None else pair[1][:, a:b])), T), 1)
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
@@ -892,10 +904,10 @@ def sink_search_share(q, q_copy, root, tgt: dict, rows, weights, n_arm: int, seg
     return share
 
 
-def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha, pair=None):
-    """One pass's solve on a range of frames (:func:`place_arms`): (B, t, 22, 3, 3) rotations, their global
-    transforms, (B, t, 2, 3) smoothed displacements and (B, t, 2, 1) contact strengths -> new rotations;
-    ``pair``: ``(beta (B, t), offset (B, t, 3))`` for :func:`hand_pair_goals`, or None."""
+def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
+    """One pass's wrist goals and elbow hints (:func:`place_arms`): (B, t, 22, 3) global positions, (B, t, 2, 3)
+    smoothed displacements and (B, t, 2, 1) contact strengths -> ``(goal, hint)`` (B, t, 2, 3) cm for
+    :func:`solve_arms`; ``pair``: ``(beta (B, t), offset (B, t, 3))`` for :func:`hand_pair_goals`, or None."""
     S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
     W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
     E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
@@ -908,4 +920,31 @@ def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha, pair=None):
     if pair is not None:  # a hand holding a body contact keeps its own goal: the pair gives way to it
         beta, offset = pair
         goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]), offset)
-    return solve_arms(R, g_rot, g_pos, goal, E1)
+    return goal, E1
+
+
+def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha, pair=None):
+    """One pass's solve on a range of frames (:func:`place_arms`): (B, t, 22, 3, 3) rotations, their global
+    transforms, (B, t, 2, 3) smoothed displacements and (B, t, 2, 1) contact strengths -> new rotations;
+    ``pair`` as :func:`_pass_targets`'."""
+    return solve_arms(R, g_rot, g_pos, *_pass_targets(g_pos, wrist, elbow, contact, alpha, pair))
+
+
+def smooth_swivel(g_pos, goal, hint, sigma: float):
+    """Elbow hints (B, T, 2, 3) whose swivel about the shoulder → wrist-goal axis is low-passed over T.
+
+    :func:`two_bone` turns the elbow towards the hint's part across that axis; where the hint lies almost
+    on the axis (a bent arm whose wrist goal is pulled towards the elbow's side) that part is short and its
+    direction swings from one frame to the next: the elbow flips round the axis by tens of centimetres in a
+    frame (Bandai's respond, Mousey → Mutant: 21 cm at one frame). Here each frame's across-axis part of
+    the hint (cm, so a short one weighs little) is averaged with its neighbours' by a Gaussian of ``sigma``
+    frames and put back at the shoulder; its part along the axis does not matter to the solve.
+
+    Args:
+        g_pos: (B, T, 22, 3) global joint positions, cm; goal, hint: (B, T, 2, 3) per side (left, right).
+    """
+    S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
+    u = F.normalize(goal - S, dim=-1)
+    pole = hint - S
+    across = pole - (pole * u).sum(-1, keepdim=True) * u
+    return S + gaussian_smooth(across, float(sigma))

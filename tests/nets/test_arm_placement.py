@@ -928,3 +928,51 @@ def test_direction_search_spares_a_hand_held_on_a_contact(tiny_library):
     err = {k: rows[k]["contact_error"]["value"] for k in out}
     assert err["search"] > 3.0 * err["placed"], err
     assert err["spared"] <= 1.1 * err["placed"] + 1e-3, err
+
+
+def test_a_smoothed_swivel_stops_the_elbow_flipping_round_a_hint_on_the_axis():
+    # a bent arm (upper arm 30 cm along x, forearm 25 cm down) whose wrist goal lies on the upper arm's line:
+    # the hint (the old elbow) sits on the shoulder-goal axis, and a 0.05 cm wobble across it, one way on
+    # even frames and the other on odd ones, decides which side the elbow goes
+    from meshret.nets.arm_placement import smooth_swivel
+
+    T = 24
+    S = torch.zeros(1, T, 3)
+    E = torch.tensor([30.0, 0.0, 0.0]).expand(1, T, 3)
+    W = torch.tensor([30.0, -25.0, 0.0]).expand(1, T, 3)
+    goal = torch.tensor([35.0, 0.0, 0.0]).expand(1, T, 3)
+    side = torch.tensor([(-1.0) ** t for t in range(T)]).reshape(1, T, 1)
+    steady = torch.tensor([0.0, -0.05, 0.0])  # the hint's mean side: where the forearm hangs
+    hint = E + steady + torch.tensor([0.0, 0.0, 0.05]) * side
+    E_plain, _ = two_bone(S, E, W, goal, hint)
+    assert float((E_plain[0, 1:] - E_plain[0, :-1]).norm(dim=-1).min()) > 5.0  # it swings every frame
+    g_pos = torch.zeros(1, T, 22, 3)  # only the shoulders (at the origin) are read
+    hint2 = smooth_swivel(g_pos, goal[:, :, None].expand(1, T, 2, 3), hint[:, :, None].expand(1, T, 2, 3), 3.0)[:, :, 0]
+    E_s, W_s = two_bone(S, E, W, goal, hint2)
+    assert torch.allclose(W_s, goal, atol=1e-3)
+    assert torch.allclose((E_s - S).norm(dim=-1), torch.full((1, T), 30.0), atol=1e-3)
+    inner = slice(9, T - 9)  # away from the replicated edges of the low-pass
+    assert float((E_s[0, inner][1:] - E_s[0, inner][:-1]).norm(dim=-1).max()) < 1.0
+    assert float(E_s[0, inner, 1].max()) < 0.0  # towards the hint's mean side
+
+
+def test_smooth_swivel_damps_a_wobbling_hint_and_keeps_a_steady_one():
+    from meshret.nets.arm_placement import smooth_swivel
+
+    T = 40
+    g_pos = torch.zeros(1, T, 22, 3)  # both shoulders at the origin
+    goal = torch.tensor([35.0, 0.0, 0.0]).expand(1, T, 2, 3)
+    steady = torch.tensor([20.0, 5.0, 3.0]).expand(1, T, 2, 3)
+    out = smooth_swivel(g_pos, goal, steady, 3.0)
+    assert torch.allclose(out[..., 1:], steady[..., 1:], atol=1e-5)  # the part across x is kept
+    wobble = steady + torch.tensor([0.0, 0.0, 1.0]) * torch.tensor([(-1.0) ** t for t in range(T)]).reshape(1, T, 1, 1) * 4
+    smoothed = smooth_swivel(g_pos, goal, wobble, 3.0)
+    assert float((smoothed[..., 2] - 3.0).abs()[:, 5:-5].max()) < 0.05 * 4
+
+
+@pytest.mark.parametrize("bad", [{"swivel_sigma": -1.0}])
+def test_swivel_sigma_must_be_frames(bad):
+    from meshret.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="swivel_sigma: expected frames"):
+        PlacementOptions(**bad)
