@@ -764,15 +764,12 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if n_pass < opts.contact_passes:
             alpha = gaussian_smooth(alpha, opts.sigma)
         moves = (wrist, elbow, contact, alpha[..., None])
-        if opts.swivel_sigma:  # the goals over the whole clip first: the swivel is low-passed across frames
-            goal, hint = _pass_targets(g_pos, *moves, pair=pair)
+        # the goals over the whole clip (the swivel's low-pass reads neighbouring frames), the solve by ranges
+        goal, hint = _pass_targets(g_pos, *moves, pair=pair)
+        if opts.swivel_sigma:
             hint = smooth_swivel(g_pos, goal, hint, float(opts.swivel_sigma))
-            R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos, goal=goal, hint=hint: solve_arms(
-                R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b]), T), 1)
-        else:
-            R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos: _solve_pass(
-                R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], *(m[:, a:b] for m in moves),
-                pair=None if pair is None else (pair[0][:, a:b], None if pair[1] is None else pair[1][:, a:b])), T), 1)
+        R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos, goal=goal, hint=hint: solve_arms(
+            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b]), T), 1)
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
@@ -921,13 +918,6 @@ def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
         beta, offset = pair
         goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]), offset)
     return goal, E1
-
-
-def _solve_pass(R, g_rot, g_pos, wrist, elbow, contact, alpha, pair=None):
-    """One pass's solve on a range of frames (:func:`place_arms`): (B, t, 22, 3, 3) rotations, their global
-    transforms, (B, t, 2, 3) smoothed displacements and (B, t, 2, 1) contact strengths -> new rotations;
-    ``pair`` as :func:`_pass_targets`'."""
-    return solve_arms(R, g_rot, g_pos, *_pass_targets(g_pos, wrist, elbow, contact, alpha, pair))
 
 
 def smooth_swivel(g_pos, goal, hint, sigma: float):

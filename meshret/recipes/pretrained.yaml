@@ -17,10 +17,9 @@ description: >-
   pooled over the 12 pairs, hand cosine 0.898 against Copy's 0.862 (kept contacts 0.4153 against Copy's
   0.4154), on 12 CMU-clip pairs 0.66x and 0.51x and on the 18 glTF-character pairs 0.71x and 0.28x, hand
   cosine 0.971 (all chosen with those pairs in view, README "Its output stage"); the network alone 0.96x
-  and 1.16x. The elbow's swivel about the
-  shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma): on 32 pairs of Bandai clips
-  never read before it, the stage's jitter 1.078x -> 1.045x Copy's. At inference the
-  latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
+  and 1.16x. The elbow's swivel about the shoulder -> wrist-goal axis is low-passed over 4 frames
+  (swivel_sigma): on 32 pairs of Bandai clips never read before it, the stage's jitter 1.078x -> 1.045x
+  Copy's. At inference the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
   the seen pairs, about 1.7x faster.
 seed: 0
 data:
