@@ -189,15 +189,50 @@ class BodySDF:
                                               align_corners=True, padding_mode="border").reshape(T, P)
         return s_j + torch.gather(penalty, 0, j[None])[0]
 
+    def near_cells(self, margin: float) -> torch.Tensor:
+        """(J, d − 1, h − 1, w − 1) bool, per piece and cell of the region grid (index order z, y, x): whether
+        a point there may read a value under ``margin`` cm from that piece, i.e. whether some region-grid
+        corner of the cell or of its neighbours has ``m_j > 0`` *and* some distance-grid voxel over the cell,
+        widened by one voxel, is under ``margin``. Everywhere else trilinear reads give ``m_j = 0`` (the
+        piece's value is :data:`PENALTY`) or a distance of at least ``margin`` (a trilinear read is a convex
+        combination of its corners), so the piece cannot decide :meth:`push_depths` there; the widening by
+        one cell / voxel covers the rounding of a point's cell index. Computed once per grid and margin."""
+        cache = self.__dict__.setdefault("_near_cells", {})
+        key = float(margin)
+        if key not in cache:
+            fine = self.sdf[0, 0] < margin  # (D, H, W)
+            owned = self.region[:, 0] > 0  # (J, d, h, w)
+            for axis in range(3):
+                n_f, n_c = fine.shape[axis], owned.shape[1 + axis]
+                c = torch.arange(n_c - 1)
+                ratio = (n_f - 1) / (n_c - 1)
+                f_lo = (torch.floor(c * ratio) - 1).clamp(min=0).long()
+                f_hi = (torch.ceil((c + 1) * ratio) + 1).clamp(max=n_f - 1).long()
+                fine = _range_any(fine, axis, f_lo, f_hi)
+                owned = _range_any(owned, 1 + axis, (c - 1).clamp(min=0), (c + 2).clamp(max=n_c - 1))
+            cache[key] = (owned & fine[None]).contiguous()
+        return cache[key]
+
+    def _near_pairs(self, g: torch.Tensor, margin: float) -> torch.Tensor:
+        """(J, ..., 3) grid_sample coordinates of each piece's local points -> (J, ...) bool: the (piece,
+        point) pairs in a :meth:`near_cells` cell (the border padding's clamp included)."""
+        occ = self.near_cells(margin)
+        J, nz, ny, nx = occ.shape
+        cells = torch.tensor([nx, ny, nz], dtype=g.dtype, device=g.device)  # cells per coordinate (x, y, z)
+        idx = torch.minimum(((g + 1.0) * (0.5 * cells)).floor().clamp(min=0.0), cells - 1).long()
+        piece = torch.arange(J, device=g.device).reshape((J,) + (1,) * (g.ndim - 2))
+        flat = ((piece * nz + idx[..., 2]) * ny + idx[..., 1]) * nx + idx[..., 0]
+        return occ.reshape(-1)[flat]
+
     def push_depths(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, margin: float):
         """How far each posed point is inside ``margin`` cm of the body, and the piece that decides it.
 
-        Exactly ``(margin − query(points, A_R, A_t, skip_far=True)).clamp(min=0)``, read in the other
-        order: the distance grid first, for every (piece, point) in the piece's box; a point whose every
-        such distance is at least ``margin`` is ``margin`` or more outside whatever the region grids say
-        (a piece's value is its distance plus a penalty >= 0, and :data:`PENALTY` where it owns nothing),
-        so the region grids are read only for the few points that may be near (on a Mixamo body's arm
-        samples most are not, and the region reads were most of the query's time).
+        Exactly ``(margin − query(points, A_R, A_t, skip_far=True)).clamp(min=0)``, read in another order:
+        only the (piece, point) pairs in a :meth:`near_cells` cell can give a value under ``margin`` (a
+        piece's value is its distance plus a penalty >= 0 where it owns some surface, :data:`PENALTY`
+        where it owns none), so the distance grid is read for those pairs alone, and the region grids for
+        those whose distance is under ``margin`` (on a Mixamo body's arm samples 2–5 % of the pairs, where
+        a box per piece read about a third).
 
         Args:
             points: (T, P, 3) posed points (cm); A_R, A_t: (T, 22, 3, 3), (T, 22, 3) skinning transforms.
@@ -211,27 +246,31 @@ class BodySDF:
             raise ValueError(f"push_depths: margin {margin} cm must be below the penalty {PENALTY} cm")
         T, P, _ = points.shape
         J = len(self.joints)
+        depth = torch.zeros(T, P, dtype=points.dtype, device=points.device)
+        piece = torch.full((T, P), -1, dtype=torch.long, device=points.device)
         with torch.no_grad():
             R, t = A_R[:, self.joints], A_t[:, self.joints]
             local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
             g = self._normalised(local)  # (J, T, P, 3)
-            in_box = self._in_boxes(g)
-            s = torch.full((J, T, P), float("inf"), dtype=points.dtype, device=points.device)
-            s[in_box] = torch.nn.functional.grid_sample(self.sdf, g[in_box].reshape(1, 1, 1, -1, 3), align_corners=True,
-                                                        padding_mode="border").reshape(-1)
-            near = (s < margin).any(0)  # (T, P): the only points that can be inside the margin
-            depth = torch.zeros(T, P, dtype=points.dtype, device=points.device)
-            piece = torch.full((T, P), -1, dtype=torch.long, device=points.device)
-            if not bool(near.any()):
+            pair = self._near_pairs(g, margin).nonzero(as_tuple=True)  # (piece, frame, point) indices
+            gp = g[pair]  # (N, 3)
+            s = torch.nn.functional.grid_sample(self.sdf, gp.reshape(1, 1, 1, -1, 3), align_corners=True,
+                                                padding_mode="border").reshape(-1)
+            under = s < margin
+            if not bool(under.any()):
                 return depth, piece
-            sn = s[:, near]  # (J, N)
-            m = self._regions_in_boxes(g[:, near])  # (J, N): read inside each piece's box only
+            pair, gp, s = tuple(i[under] for i in pair), gp[under], s[under]
+            m = torch.zeros_like(s)
+            for j in torch.unique(pair[0]).tolist():  # each piece's region grid at its own pairs
+                sel = pair[0] == j
+                m[sel] = torch.nn.functional.grid_sample(self.region[j:j + 1], gp[sel].reshape(1, 1, 1, -1, 3),
+                                                         align_corners=True, padding_mode="border").reshape(-1)
             # what query(skip_far=True) adds up: a piece's distance only where it owns some surface
-            value = torch.where(m > 0, sn, torch.zeros_like(sn)) + PENALTY * torch.relu(self.threshold - m) / self.threshold
+            value = torch.full((J, T, P), float("inf"), dtype=points.dtype, device=points.device)
+            value[pair] = torch.where(m > 0, s, torch.zeros_like(s)) + PENALTY * torch.relu(self.threshold - m) / self.threshold
             best = value.min(0)
-            d = (margin - best.values).clamp(min=0.0)
-            depth[near] = d
-            piece[near] = torch.where(d > 0, best.indices, torch.full_like(best.indices, -1))
+            depth = (margin - best.values).clamp(min=0.0)
+            piece = torch.where(depth > 0, best.indices, piece)
         return depth, piece
 
     def piece_gradient(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, piece: torch.Tensor):
@@ -252,6 +291,14 @@ class BodySDF:
         """(T, P) bool: the posed points the fast query finds inside the body (no gradient)."""
         with torch.no_grad():
             return self.query(points, A_R, A_t) < 0
+
+
+def _range_any(mask: torch.Tensor, axis: int, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """``mask`` (bool) with dimension ``axis`` replaced by one entry per range: whether any of
+    ``mask[..., lo[k]:hi[k] + 1, ...]`` along it is true (``lo``, ``hi``: (K,) long, inclusive)."""
+    count = torch.cumsum(mask.to(torch.int32), axis)
+    count = torch.cat([torch.zeros_like(count.narrow(axis, 0, 1)), count], axis)
+    return (count.index_select(axis, hi + 1) - count.index_select(axis, lo)) > 0
 
 
 def _grid_points(lo: np.ndarray, n: np.ndarray, step: np.ndarray) -> np.ndarray:

@@ -228,3 +228,33 @@ def test_push_depths_and_piece_gradient_are_the_query_read_in_the_other_order(ma
                                rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="penalty"):
         sdf.push_depths(pts, A_R, A_t, 200.0)
+
+
+@pytest.mark.parametrize("which", ["procedural", "real"])
+@pytest.mark.parametrize("margin", [0.0, 0.5, 3.0])
+def test_near_cells_hold_every_pair_that_can_read_under_the_margin(which, margin):
+    """Every (piece, point) pair whose full grid reads give ``m_j > 0`` and a distance under ``margin``
+    (truth: grid_sample of both grids at every pair) lies in a :meth:`BodySDF.near_cells` cell, on points
+    spread over, near and beyond the grid (some past its border, which the border padding clamps), and
+    the cells leave most pairs out."""
+    from meshret.procedural.bodies import make_character
+
+    ch = make_character("obese", seed=3) if which == "procedural" else \
+        meshret.load_character(shared_path("mixamo", "characters", "AJ.npz"))
+    sdf = body_sdf(ch)
+    J = len(sdf.joints)
+    gen = torch.Generator().manual_seed(1)
+    g = torch.rand(J, 4, 1500, 3, generator=gen) * 2.2 - 1.1
+    # and points on the rest surface's shell, where the distance crosses the margin
+    surface = (ch.vertices[torch.randint(len(ch.vertices), (J * 4 * 500,), generator=gen)]
+               + torch.randn(J * 4 * 500, 3, generator=gen) * 1.5)
+    g = torch.cat([g, sdf._normalised(surface).reshape(J, 4, 500, 3)], 2)
+    flat = g.reshape(J, 1, 1, -1, 3)
+    m = torch.nn.functional.grid_sample(sdf.region, flat, align_corners=True, padding_mode="border").reshape(g.shape[:-1])
+    s = torch.nn.functional.grid_sample(sdf.sdf.expand(J, -1, -1, -1, -1), flat, align_corners=True,
+                                        padding_mode="border").reshape(g.shape[:-1])
+    can = (m > 0) & (s < margin)
+    near = sdf._near_pairs(g, margin)
+    assert can.float().mean() > 0.01, "some pairs must read under the margin for the test to mean anything"
+    assert not (can & ~near).any()
+    assert near.float().mean() < 0.5
