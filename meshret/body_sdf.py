@@ -213,16 +213,22 @@ class BodySDF:
             cache[key] = (owned & fine[None]).contiguous()
         return cache[key]
 
-    def _near_pairs(self, g: torch.Tensor, margin: float) -> torch.Tensor:
-        """(J, ..., 3) grid_sample coordinates of each piece's local points -> (J, ...) bool: the (piece,
-        point) pairs in a :meth:`near_cells` cell (the border padding's clamp included)."""
+    def _near_pairs(self, local: torch.Tensor, margin: float) -> torch.Tensor:
+        """(J, ..., 3) each piece's rest-space points (cm) -> (J, ...) bool: the (piece, point) pairs in a
+        :meth:`near_cells` cell (the border padding's clamp included). The cell index is computed from the
+        points in cm, not from grid_sample's coordinates: the two round differently by far less than the
+        cell of widening :meth:`near_cells` allows."""
         occ = self.near_cells(margin)
         J, nz, ny, nx = occ.shape
-        cells = torch.tensor([nx, ny, nz], dtype=g.dtype, device=g.device)  # cells per coordinate (x, y, z)
-        idx = torch.minimum(((g + 1.0) * (0.5 * cells)).floor().clamp(min=0.0), cells - 1).long()
-        piece = torch.arange(J, device=g.device).reshape((J,) + (1,) * (g.ndim - 2))
-        flat = ((piece * nz + idx[..., 2]) * ny + idx[..., 1]) * nx + idx[..., 0]
-        return occ.reshape(-1)[flat]
+        cells = torch.tensor([nx, ny, nz], dtype=local.dtype, device=local.device)  # cells per coordinate (x, y, z)
+        scale = cells / (self.hi - self.lo).to(local.dtype)
+        u = torch.addcmul(-self.lo.to(local.dtype) * scale, local, scale).floor_().clamp_(min=0.0)
+        u = torch.minimum(u, cells - 1)
+        # a flat index in float32 is exact below 2^24 (J·nz·ny·nx is a few million on a Mixamo body)
+        exact = local.dtype if occ.numel() < 2 ** 24 else torch.float64
+        flat = u.to(exact) @ torch.tensor([1.0, nx, nx * ny], dtype=exact, device=local.device)
+        flat += (torch.arange(J, dtype=exact, device=local.device) * (nz * ny * nx)).reshape((J,) + (1,) * (local.ndim - 2))
+        return occ.reshape(-1)[flat.long()]
 
     def push_depths(self, points: torch.Tensor, A_R: torch.Tensor, A_t: torch.Tensor, margin: float):
         """How far each posed point is inside ``margin`` cm of the body, and the piece that decides it.
@@ -251,9 +257,8 @@ class BodySDF:
         with torch.no_grad():
             R, t = A_R[:, self.joints], A_t[:, self.joints]
             local = torch.einsum("tjba,tpb->jtpa", R, points) - torch.einsum("tjba,tjb->jta", R, t)[:, :, None]
-            g = self._normalised(local)  # (J, T, P, 3)
-            pair = self._near_pairs(g, margin).nonzero(as_tuple=True)  # (piece, frame, point) indices
-            gp = g[pair]  # (N, 3)
+            pair = self._near_pairs(local, margin).nonzero(as_tuple=True)  # (piece, frame, point) indices
+            gp = self._normalised(local[pair])  # (N, 3) grid_sample coordinates
             s = torch.nn.functional.grid_sample(self.sdf, gp.reshape(1, 1, 1, -1, 3), align_corners=True,
                                                 padding_mode="border").reshape(-1)
             under = s < margin

@@ -254,7 +254,7 @@ def test_near_cells_hold_every_pair_that_can_read_under_the_margin(which, margin
     s = torch.nn.functional.grid_sample(sdf.sdf.expand(J, -1, -1, -1, -1), flat, align_corners=True,
                                         padding_mode="border").reshape(g.shape[:-1])
     can = (m > 0) & (s < margin)
-    near = sdf._near_pairs(g, margin)
+    near = sdf._near_pairs(sdf.lo + (g + 1.0) / 2.0 * (sdf.hi - sdf.lo), margin)  # from the points in cm
     assert can.float().mean() > 0.01, "some pairs must read under the margin for the test to mean anything"
     assert not (can & ~near).any()
     assert near.float().mean() < 0.5
