@@ -143,6 +143,11 @@ class PlacementOptions:
     #: what offset a pair of hands keeps: ``"source"`` the source's (scaled), ``"incoming"`` the one the
     #: incoming pose (Copy's, or the network's) has at each pass: the two wrists only move together
     hand_pair_offset: str = "incoming"
+    #: with ``hand_pair``: a hand holding a body contact gives way to it (the pair's weight is scaled by
+    #: ``1 − α`` of the stronger hand); False: a pair of hands together keeps together there too, and moves
+    #: by the mean of the two hands' goals, contacts included (hands clasped in front of a belly, each
+    #: with its own contacts on it, stay clasped where the target's belly sends each hand its own way)
+    hand_pair_spares_contacts: bool = True
     #: frames, or None (off): last of all, the stage's change to the incoming rotations (output minus
     #: incoming, in 6D, per joint) is low-passed over time with a Gaussian of this many frames and put
     #: back on the incoming pose: the incoming motion's own detail is kept, what the per-frame solves and
@@ -692,7 +697,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
                                           src["offsets"][:, None], CANONICAL_PARENTS)
             w_src = p_src[:, :, [JOINT_INDEX[f"{s}Hand"] for s in SIDES]]
             offset = (w_src[:, :, 1] - w_src[:, :, 0]) * (tgt["arm_radius"] / src["arm_radius"]).reshape(-1, 1, 1)
-        pair = (beta, offset)
+        pair = (beta, offset, bool(opts.hand_pair_spares_contacts))
     if opts.copy_near_contacts and q_copy is not None and src_contacts is not None:
         near = torch.stack([c.alpha for c in src_contacts], 2)  # (B, T', 2) the source hands' contact strength
         near = gaussian_smooth(interpolate_frames(near, idx, T) if strided else near, opts.sigma)
@@ -904,7 +909,8 @@ def sink_search_share(q, q_copy, root, tgt: dict, rows, weights, n_arm: int, seg
 def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
     """One pass's wrist goals and elbow hints (:func:`place_arms`): (B, t, 22, 3) global positions, (B, t, 2, 3)
     smoothed displacements and (B, t, 2, 1) contact strengths -> ``(goal, hint)`` (B, t, 2, 3) cm for
-    :func:`solve_arms`; ``pair``: ``(beta (B, t), offset (B, t, 3))`` for :func:`hand_pair_goals`, or None."""
+    :func:`solve_arms`; ``pair``: ``(beta (B, t), offset (B, t, 3), spares_contacts)`` for
+    :func:`hand_pair_goals`, or None."""
     S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
     W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
     E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
@@ -914,9 +920,9 @@ def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
     E1 = S + (turn @ (E - S)[..., None])[..., 0]
     W1 = S + (turn @ (W - S)[..., None])[..., 0]
     goal = W1 + (1.0 - alpha) * (wrist - contact) + alpha * (W + wrist - W1)
-    if pair is not None:  # a hand holding a body contact keeps its own goal: the pair gives way to it
-        beta, offset = pair
-        goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]), offset)
+    if pair is not None:  # where it spares contacts, a hand holding one keeps its own goal
+        beta, offset, spares_contacts = pair
+        goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]) if spares_contacts else beta, offset)
     return goal, E1
 
 

@@ -976,3 +976,27 @@ def test_swivel_sigma_must_be_frames(bad):
 
     with pytest.raises(ConfigError, match="swivel_sigma: expected frames"):
         PlacementOptions(**bad)
+
+
+def test_hand_pair_spares_contacts_or_keeps_the_pair_over_them():
+    """Two wrists 4 cm apart, the left holding a body contact (alpha 1) whose goal is 10 cm away: a pair that
+    spares contacts leaves each hand its own goal (the left to its contact, the pair's weight 1 − α = 0);
+    one that does not keeps the wrists' offset and moves both by the mean of their goals."""
+    from meshret.nets.arm_placement import _pass_targets
+
+    g_pos = torch.zeros(1, 1, 22, 3)
+    for name, x in (("LeftArm", 15.0), ("LeftForeArm", 40.0), ("LeftHand", 62.0)):
+        g_pos[0, 0, JOINT_INDEX[name]] = torch.tensor([x, 140.0, 0.0])
+    for name, x in (("RightArm", -15.0), ("RightForeArm", 10.0), ("RightHand", 58.0)):
+        g_pos[0, 0, JOINT_INDEX[name]] = torch.tensor([x, 140.0, 0.0])
+    zero = torch.zeros(1, 1, 2, 3)
+    contact = torch.tensor([[[[0.0, -10.0, 0.0], [0.0, 0.0, 0.0]]]])  # the left hand's contact pulls it down
+    alpha = torch.tensor([[[[1.0], [0.0]]]])
+    beta = torch.ones(1, 1)
+    spared, _ = _pass_targets(g_pos, contact, zero, contact, alpha, pair=(beta, None, True))
+    kept, _ = _pass_targets(g_pos, contact, zero, contact, alpha, pair=(beta, None, False))
+    W = torch.tensor([[62.0, 140.0, 0.0], [58.0, 140.0, 0.0]])
+    assert torch.allclose(spared[0, 0], W + torch.tensor([[0.0, -10.0, 0.0], [0.0, 0.0, 0.0]]), atol=1e-4)
+    assert torch.allclose(kept[0, 0, 1] - kept[0, 0, 0], W[1] - W[0], atol=1e-4)  # the offset kept
+    assert torch.allclose(kept[0, 0], W + torch.tensor([0.0, -5.0, 0.0]), atol=1e-4)  # both by the mean
+
