@@ -158,9 +158,10 @@ class PlacementOptions:
     #: the frame's hand directions (hand → head, hand → hand, against the source's: what the
     #: hand-direction cosine compares) are at most this below Copy's (low-passed; needs ``q_copy``)
     direction_search: float | None = None
-    #: with ``direction_search``: its share is scaled by ``1 − α`` per side (α: step 1's contact strength
-    #: of that hand), so a hand held on a source contact keeps the contact's place
-    direction_spares_contacts: bool = False
+    #: with ``direction_search``: its share is scaled by ``1 − s·α`` per side (α: step 1's contact strength
+    #: of that hand; ``s`` this value, true = 1), so a hand held on a source contact keeps the contact's
+    #: place (a share in [0, 1] spares it that much)
+    direction_spares_contacts: bool | float = False
     #: frames, or None (off): each pass's elbow hints have their swivel about the shoulder → wrist-goal
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
@@ -177,6 +178,9 @@ class PlacementOptions:
                               f"{self.sink_share_search!r}")
         if self.correction_sigma is not None and not float(self.correction_sigma) >= 0.0:
             raise ConfigError(f"placement.correction_sigma: expected frames >= 0 or null, got {self.correction_sigma!r}")
+        if not 0.0 <= float(self.direction_spares_contacts) <= 1.0:
+            raise ConfigError(f"placement.direction_spares_contacts: expected true, false or a share in [0, 1], got "
+                              f"{self.direction_spares_contacts!r}")
         if self.direction_search is not None and not 0.0 <= float(self.direction_search) <= 2.0:
             raise ConfigError(f"placement.direction_search: expected a cosine tolerance in [0, 2] or null, got "
                               f"{self.direction_search!r}")
@@ -798,7 +802,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
                                        float(opts.direction_search), int(opts.sink_steps))
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         if opts.direction_spares_contacts:  # a hand held on a source contact stays where the contact put it
-            share = share * (1.0 - alpha.clamp(0.0, 1.0))
+            share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
         R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
     return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
 

@@ -672,7 +672,8 @@ def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
                                           ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
                                           ({"sink_steps": 0}, "sink_steps: expected a whole number"),
                                           ({"correction_sigma": -1.0}, "correction_sigma: expected frames"),
-                                          ({"direction_search": -0.1}, "direction_search: expected a cosine")])
+                                          ({"direction_search": -0.1}, "direction_search: expected a cosine"),
+                                          ({"direction_spares_contacts": 1.5}, "direction_spares_contacts: expected")])
 def test_sink_search_options_name_the_bad_key(bad, message):
     from meshret.errors import ConfigError
 
@@ -914,7 +915,8 @@ def test_place_arms_with_direction_search_turns_the_swung_arm_back_as_far_as_the
 def test_direction_search_spares_a_hand_held_on_a_contact(tiny_library):
     """A generated hand-on-chest clip on another generated body: at tolerance 0 the direction search alone
     takes the held hand back to Copy's place (the contact lost again); with ``direction_spares_contacts``
-    the hand keeps the place the contact transfer gave it (contact error within 10 % of the placement's)."""
+    the hand keeps the place the contact transfer gave it (contact error within 10 % of the placement's),
+    and with a share of 0.5 it keeps it part of the way (an error between the two)."""
     from meshret.evaluate import MetricGeometry, pair_rows
     from meshret.retarget import Retargeter
 
@@ -923,11 +925,14 @@ def test_direction_search_spares_a_hand_held_on_a_contact(tiny_library):
     out = {"placed": copy.retarget(motion, source, target, place_arms=True),
            "search": copy.retarget(motion, source, target, place_arms={"direction_search": 0.0}),
            "spared": copy.retarget(motion, source, target,
-                                   place_arms={"direction_search": 0.0, "direction_spares_contacts": True})}
+                                   place_arms={"direction_search": 0.0, "direction_spares_contacts": True}),
+           "half": copy.retarget(motion, source, target,
+                                 place_arms={"direction_search": 0.0, "direction_spares_contacts": 0.5})}
     rows = pair_rows(motion, source, target, out, geometry=MetricGeometry("paper"), penetration_stride=10)
     err = {k: rows[k]["contact_error"]["value"] for k in out}
     assert err["search"] > 3.0 * err["placed"], err
     assert err["spared"] <= 1.1 * err["placed"] + 1e-3, err
+    assert err["spared"] < err["half"] < err["search"], err  # a share spares the contact part of the way
 
 
 def test_a_smoothed_swivel_stops_the_elbow_flipping_round_a_hint_on_the_axis():
