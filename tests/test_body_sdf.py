@@ -258,3 +258,11 @@ def test_near_cells_hold_every_pair_that_can_read_under_the_margin(which, margin
     assert can.float().mean() > 0.01, "some pairs must read under the margin for the test to mean anything"
     assert not (can & ~near).any()
     assert near.float().mean() < 0.5
+
+
+def test_push_depths_of_points_far_from_every_piece_are_zero():
+    """Points 10 m off the body read no near cell at all: depth 0 and no piece, not an error."""
+    sdf, pts, A_R, A_t = _points_around_an_obese_body(seed=4)
+    depth, piece = sdf.push_depths(pts + 1000.0, A_R, A_t, 0.5)
+    assert torch.equal(depth, torch.zeros_like(depth))
+    assert bool((piece == -1).all())
