@@ -65,6 +65,7 @@ Shapes: see :func:`place_arms`. Units: cm.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -162,6 +163,10 @@ class PlacementOptions:
     #: of that hand; ``s`` this value, true = 1), so a hand held on a source contact keeps the contact's
     #: place (a share in [0, 1] spares it that much)
     direction_spares_contacts: bool | float = False
+    #: with ``direction_search``: the arms turn back towards Copy's along a path continuous in time
+    #: (:func:`arms_toward_copy_continuous`) instead of the 6D lerp, which at a partial share between a
+    #: contact-placed arm and Copy's far from it swaps the hand from side to side between frames
+    continuous_blend: bool = False
     #: frames, or None (off): each pass's elbow hints have their swivel about the shoulder → wrist-goal
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
@@ -566,6 +571,58 @@ def hand_sensor_sides(coords: torch.Tensor, bones, hands: torch.Tensor) -> list[
 ARM_CHAIN = ("Shoulder", "Arm", "ForeArm", "Hand")  #: the joints :func:`arms_toward_copy` moves, parents first
 
 
+#: share under which :func:`arms_toward_copy_continuous` may go back to the shorter way round (a jump of at
+#: most this share of a turn, 3.6°, where the arm is hardly being moved)
+RESET_SHARE = 0.01
+#: degrees: how far past 180° :func:`arms_toward_copy_continuous` follows a relative rotation round before
+#: it goes back to the shorter way (half-way between two arms far apart the longer way turns the hand away
+#: from both); and the rounds of that check (each finds the first such frame of every stretch)
+LONG_WAY_DEG = 30.0
+RESET_ROUNDS = 8
+
+
+def arms_toward_copy_continuous(q, q_copy, share):
+    """:func:`arms_toward_copy` along a path continuous in time: each arm joint turns from ``q``'s rotation
+    towards ``q_copy``'s about their relative rotation's axis by ``share`` of its angle, the relative
+    rotation's quaternion kept on the side of the previous frame's while the arm is being moved (so the
+    angle runs past 180° instead of jumping to the other way round), and put back on the shorter way
+    wherever the side's share is under :data:`RESET_SHARE` (and on the first frame) or the path has gone
+    :data:`LONG_WAY_DEG` past 180° (so it never turns the long way round by much). Where the two arms are
+    far apart (a hand placed on a contact, its forearm 110–120° from Copy's) the 6D lerp and the
+    shortest-arc slerp both swap the hand from side to side between frames at a partial share; this does
+    not. (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
+    from ..rotations import _rotvec_to_rotmat, matrix_to_quaternion
+
+    out = q.clone()
+    B, T = q.shape[:2]
+    frames = torch.arange(T, device=q.device).reshape(1, T).expand(B, T)
+    for i, side in enumerate(SIDES):
+        idx = [JOINT_INDEX[f"{side}{name}"] for name in ARM_CHAIN]
+        R0, R1 = rotation_6d_to_matrix(q[:, :, idx]), rotation_6d_to_matrix(q_copy[:, :, idx])
+        dq = matrix_to_quaternion(R0.transpose(-1, -2) @ R1)  # (B, T, 4 joints, 4) x, y, z, w
+        # each frame's sign: the shorter way at the last reset frame, flipped as often since as the
+        # quaternion changed sides between neighbouring frames (a product of ±1 by the parity of a count)
+        flips = torch.cat([torch.zeros_like(dq[:, :1, :, 0], dtype=torch.long),
+                           ((dq[:, 1:] * dq[:, :-1]).sum(-1) < 0).long()], 1).cumsum(1)  # (B, T, 4)
+        short = torch.where(dq[..., 3] < 0, -1.0, 1.0)
+        reset = (share[:, :, i] < RESET_SHARE)[..., None].expand_as(flips).clone()
+        reset[:, 0] = True
+        for _ in range(RESET_ROUNDS):  # a frame whose continued path has gone too far round is a reset too
+            start = torch.where(reset, frames[..., None], torch.zeros_like(flips)).cummax(1).values  # (B, T, 4)
+            sign = short.gather(1, start) * (1.0 - 2.0 * ((flips - flips.gather(1, start)) % 2))
+            far = (dq[..., 3] * sign) < -math.sin(math.radians(LONG_WAY_DEG) / 2)  # w = cos(angle / 2)
+            if not bool((far & ~reset).any()):
+                break
+            reset = reset | far
+        dq = dq * torch.where(far, short, sign)[..., None]
+        v = dq[..., :3]
+        sin = v.norm(dim=-1, keepdim=True)
+        angle = 2.0 * torch.atan2(sin, dq[..., 3:])  # [0, 2π): past π where the path went on round
+        rotvec = v / sin.clamp(min=1e-12) * angle * share[:, :, i, None, None]
+        out[:, :, idx] = matrix_to_6d(R0 @ _rotvec_to_rotmat(rotvec))
+    return out
+
+
 def arms_toward_copy(q, q_copy, share):
     """(B, T, 22, 6) rotations with each side's arm joints (shoulder, upper arm, forearm, hand) moved back
     towards Copy's ``q_copy`` (B, T, 22, 6) by ``share`` (B, T, 2) per side (0: ``q``, 1: ``q_copy``),
@@ -803,7 +860,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
         if opts.direction_spares_contacts:  # a hand held on a source contact stays where the contact put it
             share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
-        R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
+        blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
+        R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))
     return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
 
 

@@ -902,6 +902,12 @@ def test_place_arms_with_direction_search_turns_the_swung_arm_back_as_far_as_the
     assert (share[..., 0] > 0).all() and torch.equal(share[..., 1], torch.zeros_like(share[..., 1]))
     assert torch.allclose(rotation_6d_to_matrix(out), rotation_6d_to_matrix(arms_toward_copy(q_sunk, q_copy, share)),
                           atol=1e-5)
+    from meshret.nets.arm_placement import arms_toward_copy_continuous  # the option's path, the same shares
+
+    smooth = place_arms(q_sunk, root, src, tgt, posed, as_layout("paper"), None,
+                        PlacementOptions(**still, direction_search=0.02, continuous_blend=True), q_copy=q_copy)
+    assert torch.allclose(rotation_6d_to_matrix(smooth),
+                          rotation_6d_to_matrix(arms_toward_copy_continuous(q_sunk, q_copy, share)), atol=1e-5)
 
     def joints(q, offsets):
         return forward_kinematics(rotation_6d_to_matrix(q), root, offsets[:, None], CANONICAL_PARENTS)[1]
@@ -1005,3 +1011,69 @@ def test_hand_pair_spares_contacts_or_keeps_the_pair_over_them():
     assert torch.allclose(kept[0, 0, 1] - kept[0, 0, 0], W[1] - W[0], atol=1e-4)  # the offset kept
     assert torch.allclose(kept[0, 0], W + torch.tensor([0.0, -5.0, 0.0]), atol=1e-4)  # both by the mean
 
+
+
+def test_continuous_blend_turns_half_way_past_180_degrees_without_a_swap():
+    """Each arm joint of q_copy is q's turned about a fixed axis by an angle that sweeps 160° -> 200° over
+    the clip (the same rotation as -160° past the middle). Half-way the continuous blend is q's turned by
+    half the angle, 80° -> 100° (truth: roma's axis-angle), so it moves 1° a frame; the 6D lerp and the
+    shortest-arc slerp turn it -80° after the crossing: a jump of ~180°. Shares 0 and 1 give q's and
+    q_copy's rotations; the other joints are q's."""
+    import math
+
+    import roma
+
+    from meshret.nets.arm_placement import ARM_CHAIN, SIDES, arms_toward_copy, arms_toward_copy_continuous
+
+    T = 41
+    R = _random_rotations(1, 1, 22, seed=5).expand(1, T, 22, 3, 3)  # the same pose on every frame
+    axis = torch.nn.functional.normalize(torch.tensor([0.3, -0.5, 0.8]), dim=0)
+    angle = torch.deg2rad(torch.linspace(160.0, 200.0, T))  # (T,)
+    turn = roma.rotvec_to_rotmat(angle[:, None] * axis)  # (T, 3, 3)
+    R_copy = R @ turn[None, :, None]
+    q, q_copy = matrix_to_6d(R), matrix_to_6d(R_copy)
+    arm = [JOINT_INDEX[f"{s}{n}"] for s in SIDES for n in ARM_CHAIN]
+    rest = [j for j in range(22) if j not in arm]
+
+    half = rotation_6d_to_matrix(arms_toward_copy_continuous(q, q_copy, torch.full((1, T, 2), 0.5)))
+    truth = R @ roma.rotvec_to_rotmat(0.5 * angle[:, None] * axis)[None, :, None]
+    assert torch.allclose(half[:, :, arm], truth[:, :, arm], atol=1e-4)
+    assert torch.allclose(half[:, :, rest], R[:, :, rest], atol=1e-6)
+    step = roma.rotmat_geodesic_distance(half[0, 1:, arm], half[0, :-1, arm])  # (T - 1, 8) rad
+    assert float(step.max()) < math.radians(1.5)
+    lerp = rotation_6d_to_matrix(arms_toward_copy(q, q_copy, torch.full((1, T, 2), 0.5)))
+    assert float(roma.rotmat_geodesic_distance(lerp[0, 1:, arm], lerp[0, :-1, arm]).max()) > math.radians(90)
+
+    for share, end in ((0.0, R), (1.0, R_copy)):
+        out = rotation_6d_to_matrix(arms_toward_copy_continuous(q, q_copy, torch.full((1, T, 2), share)))
+        assert torch.allclose(out[:, :, arm], end[:, :, arm], atol=1e-4)
+
+
+def test_continuous_blend_goes_back_to_the_shorter_way_where_the_arm_is_not_moved_or_too_far_round():
+    """The relative angle sweeps about a fixed axis. 160° -> 205°, moved half-way all along: the path stays
+    continuous and goes on round (half of 205° is 102.5°); with the share 0 on the middle third it starts
+    again on the shorter way (205° is -155°: half-way -77.5°). 160° -> 300°: past 180° + LONG_WAY_DEG it
+    goes back to the shorter way (300° is -60°: half-way -30°)."""
+    import roma
+
+    from meshret.nets.arm_placement import ARM_CHAIN, SIDES, arms_toward_copy_continuous
+
+    T = 30
+    R = _random_rotations(1, 1, 22, seed=6).expand(1, T, 22, 3, 3)
+    axis = torch.nn.functional.normalize(torch.tensor([-0.2, 0.9, 0.4]), dim=0)
+    arm = [JOINT_INDEX[f"{s}{n}"] for s in SIDES for n in ARM_CHAIN]
+
+    def last_half_way(end_deg, share):
+        angle = torch.deg2rad(torch.linspace(160.0, end_deg, T))
+        q, q_copy = matrix_to_6d(R), matrix_to_6d(R @ roma.rotvec_to_rotmat(angle[:, None] * axis)[None, :, None])
+        return rotation_6d_to_matrix(arms_toward_copy_continuous(q, q_copy, share))[0, -1, arm]
+
+    def turned(deg):
+        return R[0, -1, arm] @ roma.rotvec_to_rotmat(torch.deg2rad(torch.tensor(deg)) * axis)
+
+    on = torch.full((1, T, 2), 0.5)
+    assert torch.allclose(last_half_way(205.0, on), turned(102.5), atol=1e-4)
+    paused = on.clone()
+    paused[:, 10:20] = 0.0
+    assert torch.allclose(last_half_way(205.0, paused), turned(-77.5), atol=1e-4)
+    assert torch.allclose(last_half_way(300.0, on), turned(-30.0), atol=1e-4)
