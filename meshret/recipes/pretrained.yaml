@@ -11,15 +11,15 @@ description: >-
   placing the hands from Copy's arms where the source's hand is near its body (copy_near_contacts) and
   never sinking an arm much deeper than Copy does (sink_guard), then taking each arm back towards
   Copy's only as far as it takes to have at most 5 % more of its samples inside the body than Copy's
-  (sink_share_search), and last, away from the source's contacts, turning the arms back towards Copy's
-  only as far as it takes for the hands to point (to the head, to each other) within 0.02 of Copy's
-  agreement with the source (direction_search): held-out penetration 0.65x Copy and contact error 0.63x
-  pooled over the 12 pairs, hand cosine 0.898 against Copy's 0.862 (kept contacts 0.4153 against Copy's
-  0.4154), on 12 CMU-clip pairs 0.66x and 0.51x and on the 18 glTF-character pairs 0.71x and 0.28x, hand
-  cosine 0.971 (all chosen with those pairs in view, README "Its output stage"); the network alone 0.96x
-  and 1.16x. The elbow's swivel about the shoulder -> wrist-goal axis is low-passed over 4 frames
-  (swivel_sigma): on 32 pairs of Bandai clips never read before it, the stage's jitter 1.078x -> 1.045x
-  Copy's. At inference the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
+  (sink_share_search), and last turning the arms back towards Copy's only as far as it takes for the
+  hands to point (to the head, to each other) within 0.01 of Copy's agreement with the source
+  (direction_search; half of that turn where a hand holds a source contact, along a path continuous in
+  time): held-out penetration 0.66x Copy and contact error 0.62x pooled over the 12 pairs, kept contacts
+  0.435 against Copy's 0.415, hand cosine 0.905 against 0.862; the network alone 0.96x and 1.16x. The
+  elbow's swivel about the shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On
+  two sets of 32 pairs of Bandai clips never read before these choices, the first (where they were
+  chosen) 0.72x, 0.38x, jitter 1.064x (fails the 1.05x), hand cosine 0.898 against 0.900; the second
+  0.58x, 0.33x, 1.041x, 0.906 against 0.891 (README "Its output stage"). At inference the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
   the seen pairs, about 1.7x faster.
 seed: 0
 data:
@@ -54,13 +54,15 @@ model:
    # each arm goes back towards Copy's by the least of 0, 1/4, ..., 1 of the way that leaves at most 5 %
    # more of its samples inside the body than Copy's; last, away from the source's contacts, the arms go
    # back towards Copy's by the least shares that leave the hands pointing (to the head, to each other)
-   # at most 0.02 (cosine) further from the source's directions than Copy's. Each pass's elbow hints have
+   # at most 0.01 (cosine) further from the source's directions than Copy's, half of that share where the
+   # hand holds a source contact, along a path continuous in time (continuous_blend: no swap of the hand
+   # half-way between a contact-placed arm and Copy's far from it). Each pass's elbow hints have
    # their swivel about the shoulder -> wrist-goal axis low-passed over 4 frames (swivel_sigma), so a
    # bent arm does not flip its elbow round that axis from one frame to the next. README "Its output stage"
    output_placement: {push: true, mirror: true, contact_margin: 0.5, passes: 3, max_push: 0.35, stride: 3,
                       arm_samples: 128, copy_near_contacts: 1.0, contact_hold: 3, sink_guard: 2.0,
-                      sink_share_search: 0.05, direction_search: 0.02, direction_spares_contacts: true,
-                      swivel_sigma: 4},
+                      sink_share_search: 0.05, direction_search: 0.01, direction_spares_contacts: 0.5,
+                      continuous_blend: true, swivel_sigma: 4},
    # inference only: the per-frame latents on every 3rd frame, interpolated between (the temporal head on
    # every frame); on the 32 seen pairs the same scores as every frame, about 1.7x faster end to end
    feature_stride: 3}
