@@ -17,9 +17,9 @@ description: >-
   time): held-out penetration 0.66x Copy and contact error 0.62x pooled over the 12 pairs, kept contacts
   0.435 against Copy's 0.415, hand cosine 0.905 against 0.862; the network alone 0.96x and 1.16x. The
   elbow's swivel about the shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On
-  two sets of 32 pairs of Bandai clips never read before these choices, the first (where they were
-  chosen) 0.72x, 0.38x, jitter 1.064x (fails the 1.05x), hand cosine 0.898 against 0.900; the second
-  0.58x, 0.33x, 1.041x, 0.906 against 0.891 (README "Its output stage"). At inference the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
+  two sets of 32 pairs of Bandai clips (the first, where these options were chosen: 0.72x, 0.38x, jitter
+  1.064x, failing the 1.05x, hand cosine 0.898 against 0.900; the second, read before the continuous
+  path was added: 0.58x, 0.33x, 1.041x, 0.906 against 0.891; README "Its output stage"). At inference the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
   the seen pairs, about 1.7x faster.
 seed: 0
 data:
