@@ -77,6 +77,11 @@ def _rotvec_to_rotmat(rotvec: torch.Tensor, epsilon: float = 1e-6) -> torch.Tens
     return torch.where((theta < epsilon)[..., None, None], R_first_order, R_rodrigues)
 
 
+def rotvec_to_matrix(rotvec: torch.Tensor) -> torch.Tensor:
+    """(..., 3) rotation vectors (rad, any angle) -> (..., 3, 3) rotations (Rodrigues, :func:`_rotvec_to_rotmat`)."""
+    return _rotvec_to_rotmat(rotvec)
+
+
 def matrix_to_rotvec(R: torch.Tensor) -> torch.Tensor:
     """(..., 3, 3) rotations -> (..., 3) shortest-arc rotation vectors (rad): roma.rotmat_to_rotvec's formula
     (via :func:`_rotmat_to_unitquat`; ``θ / sin θ`` by its Taylor series below 1e-3 rad of half angle)."""

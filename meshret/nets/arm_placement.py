@@ -591,7 +591,7 @@ def arms_toward_copy_continuous(q, q_copy, share):
     far apart (a hand placed on a contact, its forearm 110–120° from Copy's) the 6D lerp and the
     shortest-arc slerp both swap the hand from side to side between frames at a partial share; this does
     not. (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
-    from ..rotations import _rotvec_to_rotmat, matrix_to_quaternion
+    from ..rotations import matrix_to_quaternion, rotvec_to_matrix
 
     out = q.clone()
     B, T = q.shape[:2]
@@ -619,7 +619,7 @@ def arms_toward_copy_continuous(q, q_copy, share):
         sin = v.norm(dim=-1, keepdim=True)
         angle = 2.0 * torch.atan2(sin, dq[..., 3:])  # [0, 2π): past π where the path went on round
         rotvec = v / sin.clamp(min=1e-12) * angle * share[:, :, i, None, None]
-        out[:, :, idx] = matrix_to_6d(R0 @ _rotvec_to_rotmat(rotvec))
+        out[:, :, idx] = matrix_to_6d(R0 @ rotvec_to_matrix(rotvec))
     return out
 
 

@@ -19,8 +19,9 @@ description: >-
   elbow's swivel about the shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On
   two sets of 32 pairs of Bandai clips (the first, where these options were chosen: 0.72x, 0.38x, jitter
   1.064x, failing the 1.05x, hand cosine 0.898 against 0.900; the second, read before the continuous
-  path was added: 0.58x, 0.33x, 1.041x, 0.906 against 0.891; README "Its output stage"). At inference the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores on
-  the seen pairs, about 1.7x faster.
+  path was added: 0.58x, 0.33x, 1.041x, 0.906 against 0.891; README "Its output stage"). At inference
+  the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores
+  on the seen pairs, about 1.7x faster.
 seed: 0
 data:
   dataset:
@@ -52,11 +53,11 @@ model:
    # passes of push-out from the target's distance grid on every 3rd frame; then an arm that ends up
    # deeper in the body than Copy's (2 cm more on average over its samples) goes back to Copy's, and last
    # each arm goes back towards Copy's by the least of 0, 1/4, ..., 1 of the way that leaves at most 5 %
-   # more of its samples inside the body than Copy's; last, away from the source's contacts, the arms go
-   # back towards Copy's by the least shares that leave the hands pointing (to the head, to each other)
-   # at most 0.01 (cosine) further from the source's directions than Copy's, half of that share where the
-   # hand holds a source contact, along a path continuous in time (continuous_blend: no swap of the hand
-   # half-way between a contact-placed arm and Copy's far from it). Each pass's elbow hints have
+   # more of its samples inside the body than Copy's; last, the arms go back towards Copy's by the least
+   # shares that leave the hands pointing (to the head, to each other) at most 0.01 (cosine) further from
+   # the source's directions than Copy's, half of that share where the hand holds a source contact, along
+   # a path continuous in time (continuous_blend: no swap of the hand half-way between a contact-placed
+   # arm and Copy's far from it). Each pass's elbow hints have
    # their swivel about the shoulder -> wrist-goal axis low-passed over 4 frames (swivel_sigma), so a
    # bent arm does not flip its elbow round that axis from one frame to the next. README "Its output stage"
    output_placement: {push: true, mirror: true, contact_margin: 0.5, passes: 3, max_push: 0.35, stride: 3,
