@@ -167,10 +167,22 @@ class PlacementOptions:
     #: (:func:`arms_toward_copy_continuous`) instead of the 6D lerp, which at a partial share between a
     #: contact-placed arm and Copy's far from it swaps the hand from side to side between frames
     continuous_blend: bool = False
+    #: with ``direction_search`` and ``continuous_blend``: the wrists and elbows then follow straight lines
+    #: from the placed arms' positions to Copy's (:func:`arms_toward_copy_positions`, two-bone solve), and
+    #: the search scores its candidate shares on those positions, so where the rotation path must go back
+    #: to the shorter way round the hands do not swap sides between frames
+    position_blend: bool = False
+    #: with ``position_blend``: ``"line"`` (straight) or ``"arc"`` (reach blended, direction along the great
+    #: circle about the shoulder) between the two positions (:func:`blend_offsets`)
+    position_path: str = "line"
     #: frames, or None (off): each pass's elbow hints have their swivel about the shoulder → wrist-goal
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
     swivel_sigma: float | None = None
+    #: frames, or None (``sigma``): the sink guards' and the searches' shares are held at their peak over
+    #: twice this many frames each way and low-passed with a Gaussian of this many (:func:`share_over_clip`),
+    #: so a share that comes and goes does not swing the arm between two poses far apart within ``sigma``
+    share_sigma: float | None = None
 
     def __post_init__(self) -> None:
         from ..errors import ConfigError
@@ -189,6 +201,10 @@ class PlacementOptions:
         if self.direction_search is not None and not 0.0 <= float(self.direction_search) <= 2.0:
             raise ConfigError(f"placement.direction_search: expected a cosine tolerance in [0, 2] or null, got "
                               f"{self.direction_search!r}")
+        if self.position_path not in ("line", "arc"):
+            raise ConfigError(f"placement.position_path: expected 'line' or 'arc', got {self.position_path!r}")
+        if self.share_sigma is not None and not float(self.share_sigma) >= 0.0:
+            raise ConfigError(f"placement.share_sigma: expected frames >= 0 or null, got {self.share_sigma!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
             raise ConfigError(f"placement.swivel_sigma: expected frames >= 0 or null, got {self.swivel_sigma!r}")
         if int(self.sink_steps) < 1:
@@ -277,6 +293,27 @@ def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     flat = x.reshape(B, T, -1).transpose(1, 2).reshape(-1, 1, T)
     y = F.conv1d(F.pad(flat, (r, r), mode="replicate"), k)
     return y.reshape(B, -1, T).transpose(1, 2).reshape(x.shape)
+
+
+def hold_max(x: torch.Tensor, radius: int) -> torch.Tensor:
+    """(B, T, ...) -> the same, each frame's value the largest within ``radius`` frames of it."""
+    if radius <= 0 or x.shape[1] < 2:
+        return x
+    B, T = x.shape[:2]
+    flat = x.reshape(B, T, -1).transpose(1, 2).reshape(-1, 1, T)
+    y = F.max_pool1d(flat, 2 * radius + 1, stride=1, padding=radius)
+    return y.reshape(B, -1, T).transpose(1, 2).reshape(x.shape)
+
+
+def share_over_clip(share: torch.Tensor, idx: torch.Tensor, T: int, opts: "PlacementOptions") -> torch.Tensor:
+    """A guard's or search's (B, T', 2) shares on the frames ``idx`` -> (B, T, 2) on every frame:
+    interpolated, then low-passed with ``opts.sigma``; with ``opts.share_sigma`` held at their peak over
+    ``2 share_sigma`` frames each way and low-passed with that wider Gaussian instead (a share still
+    reaches ~0.95 of a peak it holds for one frame, and changes four times slower at σ twice as wide)."""
+    share = interpolate_frames(share, idx, T) if len(idx) < T else share
+    if opts.share_sigma is None:
+        return gaussian_smooth(share, opts.sigma)
+    return gaussian_smooth(hold_max(share, int(round(2 * float(opts.share_sigma)))), float(opts.share_sigma))
 
 
 def every_nth_frame(T: int, stride: int) -> torch.Tensor:
@@ -623,6 +660,51 @@ def arms_toward_copy_continuous(q, q_copy, share):
     return out
 
 
+def blend_offsets(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor, path: str) -> torch.Tensor:
+    """(..., 3) offsets from a shoulder, cm, ``w`` of the way from ``a`` to ``b`` (``w`` broadcast, (..., 1)):
+    ``"line"`` the straight line; ``"arc"`` the length linearly and the direction along the great circle
+    (so a hand swung from the side to the front keeps its reach instead of cutting in towards the body),
+    the straight line where the two directions are within 1° of each other (the same path) or of opposite
+    (no great circle is the one)."""
+    line = torch.lerp(a, b, w)
+    if path == "line":
+        return line
+    la, lb = a.norm(dim=-1, keepdim=True), b.norm(dim=-1, keepdim=True)
+    ua, ub = a / la.clamp(min=1e-6), b / lb.clamp(min=1e-6)
+    cos = (ua * ub).sum(-1, keepdim=True).clamp(-1.0, 1.0)
+    theta = torch.acos(cos)
+    sin = torch.sin(theta)
+    ok = sin > math.sin(math.radians(1.0))
+    safe = torch.where(ok, sin, torch.ones_like(sin))
+    u = (torch.sin((1 - w) * theta) * ua + torch.sin(w * theta) * ub) / safe
+    return torch.where(ok, u * torch.lerp(la, lb, w), line)
+
+
+def arms_toward_copy_positions(q, q_copy, share, offsets, path: str = "line"):
+    """:func:`arms_toward_copy_continuous`, then each arm re-solved (:func:`solve_arms`) so that its wrist
+    and elbow lie ``share`` of the straight line from ``q``'s to ``q_copy``'s positions, both taken from
+    the shoulder (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on
+    ``q``'s trunk, as a share of 1 puts them). Positions on a line
+    move as smoothly as their two ends do, wherever the two arms are: where the rotation path goes back
+    to the shorter way round (:data:`LONG_WAY_DEG`) the joints do not swap sides, only the bones' twist
+    does. The wrist goal stays within reach (the reachable ball is convex). Exact at the ends: a share of
+    0 gives ``q``, 1 gives ``q_copy`` (the solve leaves an arm already at its goals as it is).
+    (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
+    start = arms_toward_copy_continuous(q, q_copy, share)
+    g_rot, g_pos = root_free_pose(start, offsets)
+    ones = torch.ones_like(share)  # Copy's arms on q's trunk: what a share of 1 gives
+    p0, p1 = root_free_pose(q, offsets)[1], root_free_pose(arms_toward_copy(q, q_copy, ones), offsets)[1]
+    goals, hints = [], []
+    for i, side in enumerate(SIDES):
+        jA, jF, jH = (JOINT_INDEX[f"{side}{n}"] for n in ("Arm", "ForeArm", "Hand"))
+        w = share[:, :, i, None]
+        S = g_pos[:, :, jA]
+        goals.append(S + blend_offsets(p0[:, :, jH] - p0[:, :, jA], p1[:, :, jH] - p1[:, :, jA], w, path))
+        hints.append(S + blend_offsets(p0[:, :, jF] - p0[:, :, jA], p1[:, :, jF] - p1[:, :, jA], w, path))
+    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, torch.stack(goals, 2), torch.stack(hints, 2))
+    return matrix_to_6d(R)
+
+
 def arms_toward_copy(q, q_copy, share):
     """(B, T, 22, 6) rotations with each side's arm joints (shoulder, upper arm, forearm, hand) moved back
     towards Copy's ``q_copy`` (B, T, 22, 6) by ``share`` (B, T, 2) per side (0: ``q``, 1: ``q_copy``),
@@ -847,21 +929,26 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             # (B, T', 2): the stronger of the guards set, per side and frame
             share = torch.stack([excess_share(depth, copy_depth, seg, limit, by_share)
                                  for limit, by_share in guards]).amax(0)
-            share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+            share = share_over_clip(share, idx, T, opts)
             R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
         if opts.sink_share_search is not None:
             share = sink_search_share(on(matrix_to_6d(R)), on(q_copy), on(root), tgt, rows, weights, n_arm, seg,
                                       sdf, rest, float(opts.sink_share_search), int(opts.sink_steps), copy_depth)
-            share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+            share = share_over_clip(share, idx, T, opts)
             R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
     if opts.direction_search is not None and q_copy is not None:
         share = direction_search_share(on(matrix_to_6d(R)), on(q_copy), src["offsets"], tgt["offsets"],
-                                       float(opts.direction_search), int(opts.sink_steps))
-        share = gaussian_smooth(interpolate_frames(share, idx, T) if strided else share, opts.sigma)
+                                       float(opts.direction_search), int(opts.sink_steps),
+                                       opts.position_path if opts.position_blend else None)
+        share = share_over_clip(share, idx, T, opts)
         if opts.direction_spares_contacts:  # a hand held on a source contact stays where the contact put it
             share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
-        blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
-        R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))
+        if opts.position_blend:
+            R = rotation_6d_to_matrix(arms_toward_copy_positions(matrix_to_6d(R), q_copy, share, tgt["offsets"],
+                                                                 opts.position_path))
+        else:
+            blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
+            R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))
     return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
 
 
@@ -878,10 +965,13 @@ def direction_score(vectors: torch.Tensor, source_vectors: torch.Tensor) -> torc
     return F.cosine_similarity(vectors, source_vectors, dim=-1, eps=1e-6).mean(-1)
 
 
-def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels) -> torch.Tensor:
+def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels, copy_pos=None, path: str = "line") -> torch.Tensor:
     """(2, L, B, T, 3) each hand's position (root-free, cm) with its arm moved ``levels`` (L,) of the way
     to Copy's (:func:`arms_toward_copy`, one side at a time): only the four arm joints are re-posed, from
-    the fixed global transform of the shoulder's parent (``g_rot``, ``g_pos``: the pose ``q``'s)."""
+    the fixed global transform of the shoulder's parent (``g_rot``, ``g_pos``: the pose ``q``'s). With
+    ``copy_pos`` (B, T, 22, 3), the root-free joint positions of Copy's arms on ``q``'s trunk, the hand
+    lies on the straight line from ``q``'s to Copy's measured from the shoulder instead
+    (:func:`arms_toward_copy_positions`)."""
     out = []
     w = levels.to(q.dtype).reshape(-1, 1, 1, 1, 1)
     for side in SIDES:
@@ -891,17 +981,25 @@ def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels) -> torch.Tensor:
         G, x = g_rot[None, :, :, parent], g_pos[None, :, :, parent]
         for i, j in enumerate(idx):
             x = x + (G @ offsets[None, :, None, j, :, None])[..., 0]
+            if copy_pos is not None and i == 1:  # x is the shoulder: the hand on the line from it
+                jA, jH = idx[1], idx[3]
+                a, b = g_pos[:, :, jH] - g_pos[:, :, jA], copy_pos[:, :, jH] - copy_pos[:, :, jA]
+                x = x + blend_offsets(a.expand_as(x), b.expand_as(x), w[..., 0], path)
+                break
             G = G @ R[..., i, :, :]
         out.append(x)
     return torch.stack(out)
 
 
-def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float, steps: int) -> torch.Tensor:
+def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float, steps: int,
+                           positions: str | None = None) -> torch.Tensor:
     """(B, T, 2): per frame the shares ``(left, right)``, each of ``0, 1/steps, …, 1``, of the way from ``q``
     to Copy's ``q_copy`` (:func:`arms_toward_copy`) with the least sum (then the least larger one) at which
     the frame's hand directions (:func:`direction_score` against the source's, ``q_copy`` on
     ``src_offsets``) are at most ``tolerance`` below Copy's on the target; (1, 1) where none is; (0, 0)
     where ``q`` is. The pair is searched together because the hand → hand vector reads both arms.
+    ``positions`` (``"line"``, ``"arc"``): the candidate shares are scored on
+    :func:`arms_toward_copy_positions`' hands along that path instead.
     ``q``, ``q_copy``: (B, T, 22, 6); offsets (B, 22, 3) cm."""
     v_src = hand_vectors(root_free_pose(q_copy, src_offsets)[1])
     bar = direction_score(hand_vectors(root_free_pose(q_copy, tgt_offsets)[1]), v_src) - tolerance
@@ -916,7 +1014,11 @@ def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float
     levels = torch.arange(n + 1, dtype=q.dtype, device=q.device) / n
     g_rot, g_pos = g_rot[:, need], g_pos[:, need]
     head = g_pos[:, :, JOINT_INDEX["Head"]]
-    hands = _hands_at_levels(q_n, c_n, g_rot, g_pos, tgt_offsets, levels)  # (2, L, B, t, 3)
+    copy_pos = None  # Copy's arms on q's trunk (what a share of 1 gives)
+    if positions:
+        copy_pos = root_free_pose(arms_toward_copy(q_n, c_n, q_n.new_ones(q_n.shape[:2] + (len(SIDES),))),
+                                  tgt_offsets)[1]
+    hands = _hands_at_levels(q_n, c_n, g_rot, g_pos, tgt_offsets, levels, copy_pos, positions or "line")
     left, right = hands[0][:, None], hands[1][None]  # (L, 1, ...) and (1, L, ...): every pair of levels
     # metrics.posture.hand_vectors' three vectors, for every pair of levels at once
     vectors = torch.stack(torch.broadcast_tensors(head - left, head - right, right - left), -2)  # (L, L, B, t, 3, 3)

@@ -1077,3 +1077,100 @@ def test_continuous_blend_goes_back_to_the_shorter_way_where_the_arm_is_not_move
     paused[:, 10:20] = 0.0
     assert torch.allclose(last_half_way(205.0, paused), turned(-77.5), atol=1e-4)
     assert torch.allclose(last_half_way(300.0, on), turned(-30.0), atol=1e-4)
+
+
+def test_position_blend_keeps_the_hands_on_the_line_where_the_rotation_path_goes_back_the_short_way():
+    """Each arm joint of q_copy is q's turned about a fixed axis by 160° -> 300° over the clip: past
+    180° + LONG_WAY_DEG the continuous rotation path goes back to the shorter way, and half-way its wrist
+    jumps between frames. The position blend puts each wrist half-way along the straight line from q's
+    wrist to Copy's, measured from the shoulder (truth: forward kinematics of the two poses), so it moves
+    no more in a frame than the two ends do; shares 0 and 1 give q's and q_copy's arm rotations, on q's
+    trunk."""
+    import roma
+
+    from meshret.nets.arm_placement import (ARM_CHAIN, SIDES, arms_toward_copy_continuous,
+                                            arms_toward_copy_positions, root_free_pose)
+
+    T = 40
+    R = _random_rotations(1, 1, 22, seed=7).expand(1, T, 22, 3, 3)
+    axis = torch.nn.functional.normalize(torch.tensor([0.4, 0.7, -0.3]), dim=0)
+    angle = torch.deg2rad(torch.linspace(160.0, 300.0, T))
+    arm = [JOINT_INDEX[f"{s}{n}"] for s in SIDES for n in ARM_CHAIN]
+    R_copy = R @ roma.rotvec_to_rotmat(torch.tensor([0.0, 0.6, 0.0]))  # another trunk: not read
+    R_copy[:, :, arm] = R[:, :, arm] @ roma.rotvec_to_rotmat(angle[:, None] * axis)[None, :, None]
+    q, q_copy = matrix_to_6d(R), matrix_to_6d(R_copy)
+    q_arms = q.clone()  # Copy's arms on q's trunk: where a share of 1 goes
+    q_arms[:, :, arm] = q_copy[:, :, arm]
+    offsets = torch.tensor([[0.0, 10.0, 0.0]]).expand(1, 22, 3).clone()
+    for side, x in (("Left", 1.0), ("Right", -1.0)):
+        for name, length in (("Shoulder", 8.0), ("Arm", 12.0), ("ForeArm", 28.0), ("Hand", 25.0)):
+            offsets[0, JOINT_INDEX[f"{side}{name}"]] = torch.tensor([x * length, 0.0, 0.0])
+    half = torch.full((1, T, 2), 0.5)
+
+    def wrists(q6):
+        p = root_free_pose(q6, offsets)[1]
+        return torch.stack([p[:, :, JOINT_INDEX[f"{s}Hand"]] - p[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
+
+    w0, w1 = wrists(q), wrists(q_arms)
+    ends = float(torch.maximum((w0[:, 1:] - w0[:, :-1]).norm(dim=-1).max(), (w1[:, 1:] - w1[:, :-1]).norm(dim=-1).max()))
+    out = arms_toward_copy_positions(q, q_copy, half, offsets)
+    assert torch.allclose(wrists(out), 0.5 * (w0 + w1), atol=1e-3)
+    assert float((wrists(out)[:, 1:] - wrists(out)[:, :-1]).norm(dim=-1).max()) <= ends + 1e-3
+    rot = wrists(arms_toward_copy_continuous(q, q_copy, half))
+    assert float((rot[:, 1:] - rot[:, :-1]).norm(dim=-1).max()) > 3 * ends  # the swap this removes
+    for share, end in ((0.0, q), (1.0, q_arms)):
+        got = arms_toward_copy_positions(q, q_copy, torch.full((1, T, 2), share), offsets)
+        assert torch.allclose(rotation_6d_to_matrix(got)[:, :, arm], rotation_6d_to_matrix(end)[:, :, arm], atol=1e-4)
+
+
+def test_share_sigma_holds_a_brief_peak_and_turns_a_step_slower():
+    """:func:`share_over_clip`: without ``share_sigma`` the shares are low-passed with ``sigma`` alone; with
+    it a one-frame share of 1 is held (≥ 0.9 on its frame, where σ = 2 alone leaves 0.2) and a step's
+    largest second difference (the arm's acceleration between two poses) is under a quarter of σ = 2's.
+    :func:`hold_max` against a loop over the window."""
+    from meshret.errors import ConfigError
+    from meshret.nets.arm_placement import hold_max, share_over_clip
+
+    T = 90
+    share = torch.zeros(1, T, 2)
+    share[0, 40, 0] = 1.0  # a brief peak on the left
+    share[0, 45:, 1] = 1.0  # a step on the right
+    idx = torch.arange(T)
+    plain = share_over_clip(share, idx, T, PlacementOptions(sigma=2.0))
+    assert torch.equal(plain, gaussian_smooth(share, 2.0))
+    held = share_over_clip(share, idx, T, PlacementOptions(sigma=2.0, share_sigma=6.0))
+    assert float(plain[0, 40, 0]) < 0.25 and float(held[0, 40, 0]) >= 0.9
+
+    def accel(x):
+        return float((x[0, 2:, 1] - 2 * x[0, 1:-1, 1] + x[0, :-2, 1]).abs().max())
+
+    assert accel(held) < 0.25 * accel(plain)
+    x = torch.rand(2, 30, 3)
+    loop = torch.stack([x[:, max(0, t - 3):t + 4].amax(1) for t in range(30)], 1)
+    assert torch.equal(hold_max(x, 3), loop)
+    with pytest.raises(ConfigError, match="share_sigma"):
+        PlacementOptions(share_sigma=-1.0)
+
+
+def test_blend_offsets_arc_keeps_the_reach_and_the_line_cuts_in():
+    """Two offsets of 30 cm at 90°: half-way the arc is 30 cm long at 45° to each (truth: the bisector),
+    the line 21.2 cm; lengths blend linearly (10 → 30 cm at 60°: 20 cm half-way); where the two point
+    within 1° of opposite ways both give the straight line; the ends are exact."""
+    import math
+
+    from meshret.nets.arm_placement import blend_offsets
+
+    a, b = torch.tensor([30.0, 0.0, 0.0]), torch.tensor([0.0, 0.0, 30.0])
+    half = torch.tensor([0.5])
+    arc, line = blend_offsets(a, b, half, "arc"), blend_offsets(a, b, half, "line")
+    assert torch.allclose(arc, torch.tensor([1.0, 0.0, 1.0]) * 30.0 / math.sqrt(2.0), atol=1e-4)
+    assert abs(float(line.norm()) - 30.0 / math.sqrt(2.0)) < 1e-4
+    c = torch.tensor([10.0 * math.cos(math.radians(60)), 10.0 * math.sin(math.radians(60)), 0.0])
+    d = torch.tensor([30.0, 0.0, 0.0])
+    mid = blend_offsets(c, d, half, "arc")
+    assert abs(float(mid.norm()) - 20.0) < 1e-4
+    assert abs(math.degrees(math.acos(float(mid[0] / mid.norm()))) - 30.0) < 1e-3
+    opposite = torch.tensor([-30.0, 0.1, 0.0])
+    assert torch.equal(blend_offsets(a, opposite, half, "arc"), blend_offsets(a, opposite, half, "line"))
+    for w, end in ((0.0, a), (1.0, b)):
+        assert torch.allclose(blend_offsets(a, b, torch.tensor([w]), "arc"), end, atol=1e-5)
