@@ -74,7 +74,7 @@ import torch.nn.functional as F
 from ..frame_threads import map_frame_ranges
 from ..kinematics import forward_kinematics
 from ..metrics.posture import hand_vectors
-from ..rotations import matrix_to_6d, rotation_6d_to_matrix, shortest_arc_rotation
+from ..rotations import matrix_to_6d, relative_angle, rotation_6d_to_matrix, shortest_arc_rotation
 from ..sensors import pose_sensors
 from ..sensors.samples import proxy_signed_distance
 from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX
@@ -167,14 +167,12 @@ class PlacementOptions:
     #: (:func:`arms_toward_copy_continuous`) instead of the 6D lerp, which at a partial share between a
     #: contact-placed arm and Copy's far from it swaps the hand from side to side between frames
     continuous_blend: bool = False
-    #: with ``direction_search`` and ``continuous_blend``: the wrists and elbows then follow straight lines
-    #: from the placed arms' positions to Copy's (:func:`arms_toward_copy_positions`, two-bone solve), and
-    #: the search scores its candidate shares on those positions, so where the rotation path must go back
-    #: to the shorter way round the hands do not swap sides between frames
+    #: with ``direction_search``: the wrists follow straight lines from the placed arms' positions to
+    #: Copy's (from the shoulder; :func:`arms_toward_copy_positions`, two-bone solve, the elbow's swivel the
+    #: continuous rotation path's, low-passed by ``swivel_sigma``), and the search scores its candidate
+    #: shares on those wrists, so where the rotation path must go back to the shorter way round the hands
+    #: do not swap sides between frames
     position_blend: bool = False
-    #: with ``position_blend``: ``"line"`` (straight) or ``"arc"`` (reach blended, direction along the great
-    #: circle about the shoulder) between the two positions (:func:`blend_offsets`)
-    position_path: str = "line"
     #: frames, or None (off): each pass's elbow hints have their swivel about the shoulder → wrist-goal
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
@@ -201,8 +199,6 @@ class PlacementOptions:
         if self.direction_search is not None and not 0.0 <= float(self.direction_search) <= 2.0:
             raise ConfigError(f"placement.direction_search: expected a cosine tolerance in [0, 2] or null, got "
                               f"{self.direction_search!r}")
-        if self.position_path not in ("line", "arc"):
-            raise ConfigError(f"placement.position_path: expected 'line' or 'arc', got {self.position_path!r}")
         if self.share_sigma is not None and not float(self.share_sigma) >= 0.0:
             raise ConfigError(f"placement.share_sigma: expected frames >= 0 or null, got {self.share_sigma!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
@@ -616,6 +612,9 @@ RESET_SHARE = 0.01
 #: from both); and the rounds of that check (each finds the first such frame of every stretch)
 LONG_WAY_DEG = 30.0
 RESET_ROUNDS = 8
+#: share over which :func:`arms_toward_copy_positions` fades its low-passed elbow swivel in (an arm not
+#: being moved stays exactly where it was)
+SWIVEL_FADE_SHARE = 0.05
 
 
 def arms_toward_copy_continuous(q, q_copy, share):
@@ -660,35 +659,18 @@ def arms_toward_copy_continuous(q, q_copy, share):
     return out
 
 
-def blend_offsets(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor, path: str) -> torch.Tensor:
-    """(..., 3) offsets from a shoulder, cm, ``w`` of the way from ``a`` to ``b`` (``w`` broadcast, (..., 1)):
-    ``"line"`` the straight line; ``"arc"`` the length linearly and the direction along the great circle
-    (so a hand swung from the side to the front keeps its reach instead of cutting in towards the body),
-    the straight line where the two directions are within 1° of each other (the same path) or of opposite
-    (no great circle is the one)."""
-    line = torch.lerp(a, b, w)
-    if path == "line":
-        return line
-    la, lb = a.norm(dim=-1, keepdim=True), b.norm(dim=-1, keepdim=True)
-    ua, ub = a / la.clamp(min=1e-6), b / lb.clamp(min=1e-6)
-    cos = (ua * ub).sum(-1, keepdim=True).clamp(-1.0, 1.0)
-    theta = torch.acos(cos)
-    sin = torch.sin(theta)
-    ok = sin > math.sin(math.radians(1.0))
-    safe = torch.where(ok, sin, torch.ones_like(sin))
-    u = (torch.sin((1 - w) * theta) * ua + torch.sin(w * theta) * ub) / safe
-    return torch.where(ok, u * torch.lerp(la, lb, w), line)
-
-
-def arms_toward_copy_positions(q, q_copy, share, offsets, path: str = "line"):
+def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | None = None):
     """:func:`arms_toward_copy_continuous`, then each arm re-solved (:func:`solve_arms`) so that its wrist
-    and elbow lie ``share`` of the straight line from ``q``'s to ``q_copy``'s positions, both taken from
-    the shoulder (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on
-    ``q``'s trunk, as a share of 1 puts them). Positions on a line
-    move as smoothly as their two ends do, wherever the two arms are: where the rotation path goes back
-    to the shorter way round (:data:`LONG_WAY_DEG`) the joints do not swap sides, only the bones' twist
-    does. The wrist goal stays within reach (the reachable ball is convex). Exact at the ends: a share of
-    0 gives ``q``, 1 gives ``q_copy`` (the solve leaves an arm already at its goals as it is).
+    lies ``share`` of the straight line from ``q``'s wrist to ``q_copy``'s, both taken from the shoulder
+    (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on ``q``'s trunk,
+    as a share of 1 puts them). A point on a line moves as smoothly as the line's two ends do, wherever
+    the two arms are: where the rotation path goes back to the shorter way round (:data:`LONG_WAY_DEG`)
+    the wrist does not swap sides. The elbow keeps the rotation path's swivel about the shoulder → wrist
+    axis (its elbow is the hint: a straight line between two elbows far apart runs through the body),
+    with ``swivel_sigma`` low-passed over that many frames (:func:`smooth_swivel`; faded in over shares
+    0 → :data:`SWIVEL_FADE_SHARE`), so the swap of the rotation path's elbow is spread too. Exact at the
+    ends: a share of 0 gives ``q``, 1 gives ``q_copy`` (the solve leaves an arm at its goals as it is;
+    with ``swivel_sigma`` a share of 1 gives Copy's wrists, the elbows' swivel low-passed).
     (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
     start = arms_toward_copy_continuous(q, q_copy, share)
     g_rot, g_pos = root_free_pose(start, offsets)
@@ -697,11 +679,14 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, path: str = "line"):
     goals, hints = [], []
     for i, side in enumerate(SIDES):
         jA, jF, jH = (JOINT_INDEX[f"{side}{n}"] for n in ("Arm", "ForeArm", "Hand"))
-        w = share[:, :, i, None]
-        S = g_pos[:, :, jA]
-        goals.append(S + blend_offsets(p0[:, :, jH] - p0[:, :, jA], p1[:, :, jH] - p1[:, :, jA], w, path))
-        hints.append(S + blend_offsets(p0[:, :, jF] - p0[:, :, jA], p1[:, :, jF] - p1[:, :, jA], w, path))
-    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, torch.stack(goals, 2), torch.stack(hints, 2))
+        goals.append(g_pos[:, :, jA] + torch.lerp(p0[:, :, jH] - p0[:, :, jA], p1[:, :, jH] - p1[:, :, jA],
+                                                  share[:, :, i, None]))
+        hints.append(g_pos[:, :, jF])
+    goals, hints = torch.stack(goals, 2), torch.stack(hints, 2)
+    if swivel_sigma:
+        fade = (share / SWIVEL_FADE_SHARE).clamp(0.0, 1.0)[..., None]  # (B, T, 2, 1)
+        hints = torch.lerp(hints, smooth_swivel(g_pos, goals, hints, float(swivel_sigma)), fade)
+    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints)
     return matrix_to_6d(R)
 
 
@@ -939,13 +924,13 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if opts.direction_search is not None and q_copy is not None:
         share = direction_search_share(on(matrix_to_6d(R)), on(q_copy), src["offsets"], tgt["offsets"],
                                        float(opts.direction_search), int(opts.sink_steps),
-                                       opts.position_path if opts.position_blend else None)
+                                       bool(opts.position_blend))
         share = share_over_clip(share, idx, T, opts)
         if opts.direction_spares_contacts:  # a hand held on a source contact stays where the contact put it
             share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
         if opts.position_blend:
             R = rotation_6d_to_matrix(arms_toward_copy_positions(matrix_to_6d(R), q_copy, share, tgt["offsets"],
-                                                                 opts.position_path))
+                                                                 opts.swivel_sigma))
         else:
             blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
             R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))
@@ -965,7 +950,7 @@ def direction_score(vectors: torch.Tensor, source_vectors: torch.Tensor) -> torc
     return F.cosine_similarity(vectors, source_vectors, dim=-1, eps=1e-6).mean(-1)
 
 
-def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels, copy_pos=None, path: str = "line") -> torch.Tensor:
+def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels, copy_pos=None) -> torch.Tensor:
     """(2, L, B, T, 3) each hand's position (root-free, cm) with its arm moved ``levels`` (L,) of the way
     to Copy's (:func:`arms_toward_copy`, one side at a time): only the four arm joints are re-posed, from
     the fixed global transform of the shoulder's parent (``g_rot``, ``g_pos``: the pose ``q``'s). With
@@ -983,8 +968,8 @@ def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels, copy_pos=None, pa
             x = x + (G @ offsets[None, :, None, j, :, None])[..., 0]
             if copy_pos is not None and i == 1:  # x is the shoulder: the hand on the line from it
                 jA, jH = idx[1], idx[3]
-                a, b = g_pos[:, :, jH] - g_pos[:, :, jA], copy_pos[:, :, jH] - copy_pos[:, :, jA]
-                x = x + blend_offsets(a.expand_as(x), b.expand_as(x), w[..., 0], path)
+                x = x + torch.lerp(g_pos[:, :, jH] - g_pos[:, :, jA], copy_pos[:, :, jH] - copy_pos[:, :, jA],
+                                   w[..., 0])
                 break
             G = G @ R[..., i, :, :]
         out.append(x)
@@ -992,14 +977,13 @@ def _hands_at_levels(q, q_copy, g_rot, g_pos, offsets, levels, copy_pos=None, pa
 
 
 def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float, steps: int,
-                           positions: str | None = None) -> torch.Tensor:
+                           positions: bool = False) -> torch.Tensor:
     """(B, T, 2): per frame the shares ``(left, right)``, each of ``0, 1/steps, …, 1``, of the way from ``q``
     to Copy's ``q_copy`` (:func:`arms_toward_copy`) with the least sum (then the least larger one) at which
     the frame's hand directions (:func:`direction_score` against the source's, ``q_copy`` on
     ``src_offsets``) are at most ``tolerance`` below Copy's on the target; (1, 1) where none is; (0, 0)
     where ``q`` is. The pair is searched together because the hand → hand vector reads both arms.
-    ``positions`` (``"line"``, ``"arc"``): the candidate shares are scored on
-    :func:`arms_toward_copy_positions`' hands along that path instead.
+    ``positions``: the candidate shares are scored on :func:`arms_toward_copy_positions`' hands instead.
     ``q``, ``q_copy``: (B, T, 22, 6); offsets (B, 22, 3) cm."""
     v_src = hand_vectors(root_free_pose(q_copy, src_offsets)[1])
     bar = direction_score(hand_vectors(root_free_pose(q_copy, tgt_offsets)[1]), v_src) - tolerance
@@ -1018,7 +1002,7 @@ def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float
     if positions:
         copy_pos = root_free_pose(arms_toward_copy(q_n, c_n, q_n.new_ones(q_n.shape[:2] + (len(SIDES),))),
                                   tgt_offsets)[1]
-    hands = _hands_at_levels(q_n, c_n, g_rot, g_pos, tgt_offsets, levels, copy_pos, positions or "line")
+    hands = _hands_at_levels(q_n, c_n, g_rot, g_pos, tgt_offsets, levels, copy_pos)  # (2, L, B, t, 3)
     left, right = hands[0][:, None], hands[1][None]  # (L, 1, ...) and (1, L, ...): every pair of levels
     # metrics.posture.hand_vectors' three vectors, for every pair of levels at once
     vectors = torch.stack(torch.broadcast_tensors(head - left, head - right, right - left), -2)  # (L, L, B, t, 3, 3)

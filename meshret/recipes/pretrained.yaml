@@ -14,12 +14,14 @@ description: >-
   (sink_share_search), and last turning the arms back towards Copy's only as far as it takes for the
   hands to point (to the head, to each other) within 0.01 of Copy's agreement with the source
   (direction_search; half of that turn where a hand holds a source contact, along a path continuous in
-  time): held-out penetration 0.66x Copy and contact error 0.62x pooled over the 12 pairs, kept contacts
-  0.435 against Copy's 0.415, hand cosine 0.905 against 0.862; the network alone 0.96x and 1.16x. The
-  elbow's swivel about the shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On
-  two sets of 32 pairs of Bandai clips (the first, where these options were chosen: 0.72x, 0.38x, jitter
-  1.064x, failing the 1.05x, hand cosine 0.898 against 0.900; the second, read before the continuous
-  path was added: 0.58x, 0.33x, 1.041x, 0.906 against 0.891; README "Its output stage"). At inference
+  time, the wrists on the straight line between the two arms': position_blend): held-out penetration
+  0.66x Copy and contact error 0.60x pooled over the 12 pairs, kept contacts 0.477 against Copy's 0.415,
+  hand cosine 0.903 against 0.862; the network alone 0.96x and 1.16x. The elbow's swivel about the
+  shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On three sets of 32 pairs of
+  Bandai clips (the first, where these options were chosen: 0.72x, 0.30x, jitter 1.024x on 27 of its
+  pairs; the second, read before the last two options were added: 0.59x, 0.30x, 1.032x, hand cosine
+  0.905 against 0.891; the third, untouched by any choice: 0.48x, 0.50x, jitter 1.068x, failing the
+  1.05x, 0.952 against 0.948; README "Its output stage"). At inference
   the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores
   on the seen pairs, about 1.7x faster.
 seed: 0
@@ -57,13 +59,15 @@ model:
    # shares that leave the hands pointing (to the head, to each other) at most 0.01 (cosine) further from
    # the source's directions than Copy's, half of that share where the hand holds a source contact, along
    # a path continuous in time (continuous_blend: no swap of the hand half-way between a contact-placed
-   # arm and Copy's far from it). Each pass's elbow hints have
+   # arm and Copy's far from it), the wrists then put on the straight line between the two arms' wrists
+   # (position_blend: where the rotation path must go back the shorter way round the wrist does not swap
+   # sides; the elbow keeps that path's swivel, low-passed). Each pass's elbow hints have
    # their swivel about the shoulder -> wrist-goal axis low-passed over 4 frames (swivel_sigma), so a
    # bent arm does not flip its elbow round that axis from one frame to the next. README "Its output stage"
    output_placement: {push: true, mirror: true, contact_margin: 0.5, passes: 3, max_push: 0.35, stride: 3,
                       arm_samples: 128, copy_near_contacts: 1.0, contact_hold: 3, sink_guard: 2.0,
                       sink_share_search: 0.05, direction_search: 0.01, direction_spares_contacts: 0.5,
-                      continuous_blend: true, swivel_sigma: 4},
+                      continuous_blend: true, position_blend: true, swivel_sigma: 4},
    # inference only: the per-frame latents on every 3rd frame, interpolated between (the temporal head on
    # every frame); on the 32 seen pairs the same scores as every frame, about 1.7x faster end to end
    feature_stride: 3}

@@ -908,6 +908,18 @@ def test_place_arms_with_direction_search_turns_the_swung_arm_back_as_far_as_the
                         PlacementOptions(**still, direction_search=0.02, continuous_blend=True), q_copy=q_copy)
     assert torch.allclose(rotation_6d_to_matrix(smooth),
                           rotation_6d_to_matrix(arms_toward_copy_continuous(q_sunk, q_copy, share)), atol=1e-5)
+    from meshret.nets.arm_placement import arms_toward_copy_positions  # scored and applied on the wrists' line
+
+    lined = place_arms(q_sunk, root, src, tgt, posed, as_layout("paper"), None,
+                       PlacementOptions(**still, direction_search=0.02, continuous_blend=True, position_blend=True,
+                                        swivel_sigma=4.0), q_copy=q_copy)
+    share_p = direction_search_share(q_sunk, q_copy, src["offsets"], tgt["offsets"], 0.02, 4, positions=True)
+    assert (share_p[..., 0] > 0).all()
+    want = arms_toward_copy_positions(q_sunk, q_copy, share_p, tgt["offsets"], 4.0)
+    # Copy's straight T-pose arms sit at the two-bone solve's reach clamp, which turns the stage's 6D
+    # round trip (1e-7) into a few 1e-3: compared at that tolerance (a wrong share moves them by 0.1 or more)
+    assert torch.allclose(rotation_6d_to_matrix(lined), rotation_6d_to_matrix(want), atol=1e-2)
+    assert not torch.allclose(rotation_6d_to_matrix(lined), rotation_6d_to_matrix(smooth), atol=1e-2)
 
     def joints(q, offsets):
         return forward_kinematics(rotation_6d_to_matrix(q), root, offsets[:, None], CANONICAL_PARENTS)[1]
@@ -1084,8 +1096,9 @@ def test_position_blend_keeps_the_hands_on_the_line_where_the_rotation_path_goes
     180° + LONG_WAY_DEG the continuous rotation path goes back to the shorter way, and half-way its wrist
     jumps between frames. The position blend puts each wrist half-way along the straight line from q's
     wrist to Copy's, measured from the shoulder (truth: forward kinematics of the two poses), so it moves
-    no more in a frame than the two ends do; shares 0 and 1 give q's and q_copy's arm rotations, on q's
-    trunk."""
+    no more in a frame than the two ends do (the elbow keeps the rotation path's swivel, low-passed or
+    not); shares 0 and 1 give q's and q_copy's arm rotations, on q's trunk (with the swivel low-passed,
+    share 1 gives Copy's wrists)."""
     import roma
 
     from meshret.nets.arm_placement import (ARM_CHAIN, SIDES, arms_toward_copy_continuous,
@@ -1118,9 +1131,14 @@ def test_position_blend_keeps_the_hands_on_the_line_where_the_rotation_path_goes
     assert float((wrists(out)[:, 1:] - wrists(out)[:, :-1]).norm(dim=-1).max()) <= ends + 1e-3
     rot = wrists(arms_toward_copy_continuous(q, q_copy, half))
     assert float((rot[:, 1:] - rot[:, :-1]).norm(dim=-1).max()) > 3 * ends  # the swap this removes
-    for share, end in ((0.0, q), (1.0, q_arms)):
-        got = arms_toward_copy_positions(q, q_copy, torch.full((1, T, 2), share), offsets)
-        assert torch.allclose(rotation_6d_to_matrix(got)[:, :, arm], rotation_6d_to_matrix(end)[:, :, arm], atol=1e-4)
+    for share, end, swivel in ((0.0, q, None), (1.0, q_arms, None), (0.0, q, 4.0)):  # the low-passed swivel
+        got = arms_toward_copy_positions(q, q_copy, torch.full((1, T, 2), share), offsets, swivel)  # fades out
+        assert torch.allclose(rotation_6d_to_matrix(got)[:, :, arm], rotation_6d_to_matrix(end)[:, :, arm],
+                              atol=1e-4)  # where the arm is not moved
+    at_copy = arms_toward_copy_positions(q, q_copy, torch.ones(1, T, 2), offsets, 4.0)  # Copy's wrists, its
+    assert torch.allclose(wrists(at_copy), w1, atol=1e-3)  # elbows' swivel low-passed
+    smoothed = arms_toward_copy_positions(q, q_copy, half, offsets, 4.0)  # the wrists stay on the line
+    assert torch.allclose(wrists(smoothed), 0.5 * (w0 + w1), atol=1e-3)
 
 
 def test_share_sigma_holds_a_brief_peak_and_turns_a_step_slower():
@@ -1151,26 +1169,3 @@ def test_share_sigma_holds_a_brief_peak_and_turns_a_step_slower():
     with pytest.raises(ConfigError, match="share_sigma"):
         PlacementOptions(share_sigma=-1.0)
 
-
-def test_blend_offsets_arc_keeps_the_reach_and_the_line_cuts_in():
-    """Two offsets of 30 cm at 90°: half-way the arc is 30 cm long at 45° to each (truth: the bisector),
-    the line 21.2 cm; lengths blend linearly (10 → 30 cm at 60°: 20 cm half-way); where the two point
-    within 1° of opposite ways both give the straight line; the ends are exact."""
-    import math
-
-    from meshret.nets.arm_placement import blend_offsets
-
-    a, b = torch.tensor([30.0, 0.0, 0.0]), torch.tensor([0.0, 0.0, 30.0])
-    half = torch.tensor([0.5])
-    arc, line = blend_offsets(a, b, half, "arc"), blend_offsets(a, b, half, "line")
-    assert torch.allclose(arc, torch.tensor([1.0, 0.0, 1.0]) * 30.0 / math.sqrt(2.0), atol=1e-4)
-    assert abs(float(line.norm()) - 30.0 / math.sqrt(2.0)) < 1e-4
-    c = torch.tensor([10.0 * math.cos(math.radians(60)), 10.0 * math.sin(math.radians(60)), 0.0])
-    d = torch.tensor([30.0, 0.0, 0.0])
-    mid = blend_offsets(c, d, half, "arc")
-    assert abs(float(mid.norm()) - 20.0) < 1e-4
-    assert abs(math.degrees(math.acos(float(mid[0] / mid.norm()))) - 30.0) < 1e-3
-    opposite = torch.tensor([-30.0, 0.1, 0.0])
-    assert torch.equal(blend_offsets(a, opposite, half, "arc"), blend_offsets(a, opposite, half, "line"))
-    for w, end in ((0.0, a), (1.0, b)):
-        assert torch.allclose(blend_offsets(a, b, torch.tensor([w]), "arc"), end, atol=1e-5)
