@@ -168,10 +168,10 @@ class PlacementOptions:
     #: contact-placed arm and Copy's far from it swaps the hand from side to side between frames
     continuous_blend: bool = False
     #: with ``direction_search``: the wrists follow straight lines from the placed arms' positions to
-    #: Copy's (from the shoulder; :func:`arms_toward_copy_positions`, two-bone solve, the elbow's swivel the
-    #: continuous rotation path's, low-passed by ``swivel_sigma``), and the search scores its candidate
-    #: shares on those wrists, so where the rotation path must go back to the shorter way round the hands
-    #: do not swap sides between frames
+    #: Copy's (from the shoulder; :func:`arms_toward_copy_positions`, two-bone solve, the elbow's swivel and
+    #: the bones' twist the continuous rotation path's, never reset, the swivel angle low-passed by
+    #: ``swivel_sigma``), and the search scores its candidate shares on those wrists, so where the rotation
+    #: path would go back to the shorter way round the hands do not swap sides between frames
     position_blend: bool = False
     #: frames, or None (off): each pass's elbow hints have their swivel about the shoulder → wrist-goal
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
@@ -617,16 +617,16 @@ RESET_ROUNDS = 8
 SWIVEL_FADE_SHARE = 0.05
 
 
-def arms_toward_copy_continuous(q, q_copy, share):
+def arms_toward_copy_continuous(q, q_copy, share, long_way_deg: float | None = LONG_WAY_DEG):
     """:func:`arms_toward_copy` along a path continuous in time: each arm joint turns from ``q``'s rotation
     towards ``q_copy``'s about their relative rotation's axis by ``share`` of its angle, the relative
     rotation's quaternion kept on the side of the previous frame's while the arm is being moved (so the
     angle runs past 180° instead of jumping to the other way round), and put back on the shorter way
     wherever the side's share is under :data:`RESET_SHARE` (and on the first frame) or the path has gone
-    :data:`LONG_WAY_DEG` past 180° (so it never turns the long way round by much). Where the two arms are
-    far apart (a hand placed on a contact, its forearm 110–120° from Copy's) the 6D lerp and the
-    shortest-arc slerp both swap the hand from side to side between frames at a partial share; this does
-    not. (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
+    ``long_way_deg`` (:data:`LONG_WAY_DEG`; None: never) past 180° (so it never turns the long way round by
+    much). Where the two arms are far apart (a hand placed on a contact, its forearm 110–120° from Copy's)
+    the 6D lerp and the shortest-arc slerp both swap the hand from side to side between frames at a
+    partial share; this does not. (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
     from ..rotations import matrix_to_quaternion, rotvec_to_matrix
 
     out = q.clone()
@@ -646,7 +646,10 @@ def arms_toward_copy_continuous(q, q_copy, share):
         for _ in range(RESET_ROUNDS):  # a frame whose continued path has gone too far round is a reset too
             start = torch.where(reset, frames[..., None], torch.zeros_like(flips)).cummax(1).values  # (B, T, 4)
             sign = short.gather(1, start) * (1.0 - 2.0 * ((flips - flips.gather(1, start)) % 2))
-            far = (dq[..., 3] * sign) < -math.sin(math.radians(LONG_WAY_DEG) / 2)  # w = cos(angle / 2)
+            if long_way_deg is None:  # the path goes on round as far as the arm turns
+                far = torch.zeros_like(reset)
+                break
+            far = (dq[..., 3] * sign) < -math.sin(math.radians(long_way_deg) / 2)  # w = cos(angle / 2)
             if not bool((far & ~reset).any()):
                 break
             reset = reset | far
@@ -664,15 +667,17 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     lies ``share`` of the straight line from ``q``'s wrist to ``q_copy``'s, both taken from the shoulder
     (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on ``q``'s trunk,
     as a share of 1 puts them). A point on a line moves as smoothly as the line's two ends do, wherever
-    the two arms are: where the rotation path goes back to the shorter way round (:data:`LONG_WAY_DEG`)
-    the wrist does not swap sides. The elbow keeps the rotation path's swivel about the shoulder → wrist
-    axis (its elbow is the hint: a straight line between two elbows far apart runs through the body),
-    with ``swivel_sigma`` low-passed over that many frames (:func:`smooth_swivel`; faded in over shares
-    0 → :data:`SWIVEL_FADE_SHARE`), so the swap of the rotation path's elbow is spread too. Exact at the
-    ends: a share of 0 gives ``q``, 1 gives ``q_copy`` (the solve leaves an arm at its goals as it is;
-    with ``swivel_sigma`` a share of 1 gives Copy's wrists, the elbows' swivel low-passed).
+    the two arms are. The rotation path runs here without its going back to the shorter way round
+    (``long_way_deg=None``: the wrist no longer depends on it, and a reset would flip the bones' twist,
+    which the solve keeps, in one frame: a forearm's skin wrung through the body); the elbow keeps that
+    path's swivel about the shoulder → wrist axis (its elbow is the hint: a straight line between two
+    elbows far apart runs through the body), with ``swivel_sigma`` its swivel angle low-passed over that
+    many frames (:func:`smooth_swivel_angle`; faded in over shares 0 → :data:`SWIVEL_FADE_SHARE`).
+    Exact at the ends: a share of 0 gives ``q``, 1 gives ``q_copy`` (the solve leaves an arm at its
+    goals as it is; with ``swivel_sigma`` a share of 1 gives Copy's wrists, the elbows' swivel
+    low-passed).
     (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
-    start = arms_toward_copy_continuous(q, q_copy, share)
+    start = arms_toward_copy_continuous(q, q_copy, share, long_way_deg=None)  # the bones' twist unbroken
     g_rot, g_pos = root_free_pose(start, offsets)
     ones = torch.ones_like(share)  # Copy's arms on q's trunk: what a share of 1 gives
     p0, p1 = root_free_pose(q, offsets)[1], root_free_pose(arms_toward_copy(q, q_copy, ones), offsets)[1]
@@ -685,7 +690,7 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     goals, hints = torch.stack(goals, 2), torch.stack(hints, 2)
     if swivel_sigma:
         fade = (share / SWIVEL_FADE_SHARE).clamp(0.0, 1.0)[..., None]  # (B, T, 2, 1)
-        hints = torch.lerp(hints, smooth_swivel(g_pos, goals, hints, float(swivel_sigma)), fade)
+        hints = torch.lerp(hints, smooth_swivel_angle(g_pos, goals, hints, float(swivel_sigma)), fade)
     R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints)
     return matrix_to_6d(R)
 
@@ -1072,6 +1077,37 @@ def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
         beta, offset, spares_contacts = pair
         goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]) if spares_contacts else beta, offset)
     return goal, E1
+
+
+def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
+    """Elbow hints (B, T, 2, 3) turned about the shoulder → wrist-goal axis so that their swivel *angle*
+    is low-passed over T with a Gaussian of ``sigma`` frames (the across-axis length kept).
+
+    :func:`smooth_swivel` averages the across-axis vectors: where the elbow swaps to the other side of
+    the axis in one frame (the rotation path going back the shorter way) their mean passes through
+    nearly nothing and the elbow points wherever is left, into the belly for a frame. Here each frame's
+    turn from the previous frame's direction (about the current axis, in (−π, π]) is summed into an
+    angle, the angle is low-passed, and each frame's hint is turned by the difference: a swap becomes a
+    swing round the axis over a few frames at the elbow's full offset. Frames whose across part is under
+    1 cm (a straight arm or a hint on the axis) add no turn.
+
+    Args:
+        g_pos: (B, T, 22, 3) global joint positions, cm; goal, hint: (B, T, 2, 3) per side (left, right).
+    """
+    S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
+    u = F.normalize(goal - S, dim=-1)
+    pole = hint - S
+    across = pole - (pole * u).sum(-1, keepdim=True) * u
+    length = across.norm(dim=-1, keepdim=True)
+    a = across / length.clamp(min=1e-6)
+    prev = torch.cat([a[:, :1], a[:, :-1]], 1)
+    prev = prev - (prev * u).sum(-1, keepdim=True) * u
+    turn = torch.atan2((u * torch.linalg.cross(prev, a, dim=-1)).sum(-1), (prev * a).sum(-1))  # (B, T, 2)
+    steady = (length[..., 0] >= 1.0) & (torch.cat([length[:, :1], length[:, :-1]], 1)[..., 0] >= 1.0)
+    angle = torch.where(steady, turn, torch.zeros_like(turn)).cumsum(1)
+    c = (gaussian_smooth(angle, float(sigma)) - angle)[..., None]
+    turned = a * torch.cos(c) + torch.linalg.cross(u, a, dim=-1) * torch.sin(c)
+    return S + turned * length + (pole * u).sum(-1, keepdim=True) * u
 
 
 def smooth_swivel(g_pos, goal, hint, sigma: float):

@@ -1169,3 +1169,51 @@ def test_share_sigma_holds_a_brief_peak_and_turns_a_step_slower():
     with pytest.raises(ConfigError, match="share_sigma"):
         PlacementOptions(share_sigma=-1.0)
 
+
+
+def test_smooth_swivel_angle_swings_a_swapped_elbow_round_at_its_full_offset():
+    """A hint 10 cm off the shoulder → goal axis whose direction jumps by 170° about it at frame 20: the
+    angle low-pass turns it round over a few frames at 10 cm from the axis on every frame (no step over
+    60°), where :func:`smooth_swivel`'s mean of the two directions passes within 2 cm of the axis; a
+    steady hint is left as it is; the part along the axis is kept."""
+    import math
+
+    from meshret.nets.arm_placement import smooth_swivel, smooth_swivel_angle
+
+    T = 41
+    g_pos = torch.zeros(1, T, 22, 3)
+    goal = torch.tensor([0.0, -50.0, 0.0]).expand(1, T, 2, 3).clone()  # the axis: straight down
+    phi = torch.where(torch.arange(T) < 20, 0.0, math.radians(170.0))
+    hint = torch.stack([10 * torch.cos(phi), torch.full((T,), -20.0), 10 * torch.sin(phi)], -1)
+    hint = hint[None, :, None].expand(1, T, 2, 3).clone()
+    out = smooth_swivel_angle(g_pos, goal, hint, 3.0)
+    across = out[..., [0, 2]]
+    assert torch.allclose(across.norm(dim=-1), torch.full((1, T, 2), 10.0), atol=1e-3)
+    assert torch.allclose(out[..., 1], hint[..., 1], atol=1e-4)
+    ang = torch.atan2(across[..., 1], across[..., 0])
+    step = torch.rad2deg((ang[:, 1:] - ang[:, :-1] + math.pi) % (2 * math.pi) - math.pi).abs()
+    assert float(step.max()) < 60.0 and abs(float(torch.rad2deg(ang[0, -1, 0])) - 170.0) < 1.0
+    mean = smooth_swivel(g_pos, goal, hint, 3.0)[..., [0, 2]].norm(dim=-1)
+    assert float(mean.min()) < 2.0
+    steady = hint[:, :1].expand(1, T, 2, 3)
+    assert torch.allclose(smooth_swivel_angle(g_pos, goal, steady, 3.0), steady, atol=1e-4)
+
+
+def test_continuous_blend_without_the_long_way_limit_goes_on_round():
+    """``long_way_deg=None``: 160° -> 300° moved half-way all along, the path never goes back to the shorter
+    way (half of 300° is 150°), where the default goes back past 210° (half-way -30°)."""
+    import roma
+
+    from meshret.nets.arm_placement import ARM_CHAIN, SIDES, arms_toward_copy_continuous
+
+    T = 30
+    R = _random_rotations(1, 1, 22, seed=6).expand(1, T, 22, 3, 3)
+    axis = torch.nn.functional.normalize(torch.tensor([-0.2, 0.9, 0.4]), dim=0)
+    arm = [JOINT_INDEX[f"{s}{n}"] for s in SIDES for n in ARM_CHAIN]
+    angle = torch.deg2rad(torch.linspace(160.0, 300.0, T))
+    q, q_copy = matrix_to_6d(R), matrix_to_6d(R @ roma.rotvec_to_rotmat(angle[:, None] * axis)[None, :, None])
+    half = torch.full((1, T, 2), 0.5)
+    for limit, deg in ((None, 150.0), (30.0, -30.0)):
+        last = rotation_6d_to_matrix(arms_toward_copy_continuous(q, q_copy, half, limit))[0, -1, arm]
+        want = R[0, -1, arm] @ roma.rotvec_to_rotmat(torch.deg2rad(torch.tensor(deg)) * axis)
+        assert torch.allclose(last, want, atol=1e-4)
