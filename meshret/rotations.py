@@ -135,13 +135,6 @@ def shortest_arc_rotation(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return _rotvec_to_rotmat(rv)
 
 
-def relative_angle(R0: torch.Tensor, R1: torch.Tensor) -> torch.Tensor:
-    """(..., 3, 3) rotations -> (...,) the angle of ``R0ᵀ R1`` in radians, in [0, π] (the shorter way;
-    from its quaternion, steadier near 0 and π than the trace's arccos)."""
-    q = matrix_to_quaternion(R0.transpose(-1, -2) @ R1)
-    return 2.0 * torch.atan2(q[..., :3].norm(dim=-1), q[..., 3].abs())
-
-
 def slerp_matrices(R0: torch.Tensor, R1: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """Spherical interpolation between rotation matrices; ``t`` broadcasts against the batch shape."""
     return quaternion_to_matrix(slerp_quaternions(matrix_to_quaternion(R0), matrix_to_quaternion(R1), t))

@@ -74,7 +74,7 @@ import torch.nn.functional as F
 from ..frame_threads import map_frame_ranges
 from ..kinematics import forward_kinematics
 from ..metrics.posture import hand_vectors
-from ..rotations import matrix_to_6d, relative_angle, rotation_6d_to_matrix, shortest_arc_rotation
+from ..rotations import matrix_to_6d, rotation_6d_to_matrix, shortest_arc_rotation
 from ..sensors import pose_sensors
 from ..sensors.samples import proxy_signed_distance
 from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX
