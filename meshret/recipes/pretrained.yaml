@@ -15,12 +15,12 @@ description: >-
   hands to point (to the head, to each other) within 0.01 of Copy's agreement with the source
   (direction_search; half of that turn where a hand holds a source contact, along a path continuous in
   time, the wrists on the straight line between the two arms': position_blend): held-out penetration
-  0.66x Copy and contact error 0.60x pooled over the 12 pairs, kept contacts 0.477 against Copy's 0.415,
+  0.66x Copy and contact error 0.61x pooled over the 12 pairs, kept contacts 0.456 against Copy's 0.415,
   hand cosine 0.903 against 0.862; the network alone 0.96x and 1.16x. The elbow's swivel about the
   shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On three sets of 32 pairs of
-  Bandai clips (the first, where these options were chosen: 0.72x, 0.30x, jitter 1.024x on 27 of its
-  pairs; the second, read before the last two options were added: 0.59x, 0.30x, 1.032x, hand cosine
-  0.905 against 0.891; the third, untouched by any choice: 0.48x, 0.50x, jitter 1.068x, failing the
+  Bandai clips (the first, where these options were chosen: 0.73x, 0.32x, jitter 1.024x on 28 of its
+  pairs; the second, read before the last two options were added: 0.59x, 0.30x, 1.036x, hand cosine
+  0.905 against 0.891; the third, untouched by any choice: 0.48x, 0.50x, jitter 1.073x, failing the
   1.05x, 0.952 against 0.948; README "Its output stage"). At inference
   the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores
   on the seen pairs, about 1.7x faster.
