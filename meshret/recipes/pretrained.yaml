@@ -18,8 +18,8 @@ description: >-
   0.66x Copy and contact error 0.61x pooled over the 12 pairs, kept contacts 0.456 against Copy's 0.415,
   hand cosine 0.903 against 0.862; the network alone 0.96x and 1.16x. The elbow's swivel about the
   shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On three sets of 32 pairs of
-  Bandai clips (the first, where these options were chosen: 0.73x, 0.32x, jitter 1.024x on 28 of its
-  pairs; the second, read before the last two options were added: 0.59x, 0.30x, 1.036x, hand cosine
+  Bandai clips (the first, where these options were chosen: 0.74x, 0.34x, jitter 1.027x, hand cosine
+  0.899 against 0.900; the second, read before the last two options were added: 0.59x, 0.30x, 1.036x, hand cosine
   0.905 against 0.891; the third, untouched by any choice: 0.48x, 0.50x, jitter 1.073x, failing the
   1.05x, 0.952 against 0.948; README "Its output stage"). At inference
   the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores
