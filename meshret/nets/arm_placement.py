@@ -301,7 +301,7 @@ def hold_max(x: torch.Tensor, radius: int) -> torch.Tensor:
     return y.reshape(B, -1, T).transpose(1, 2).reshape(x.shape)
 
 
-def share_over_clip(share: torch.Tensor, idx: torch.Tensor, T: int, opts: "PlacementOptions") -> torch.Tensor:
+def share_over_clip(share: torch.Tensor, idx: torch.Tensor, T: int, opts: PlacementOptions) -> torch.Tensor:
     """A guard's or search's (B, T', 2) shares on the frames ``idx`` -> (B, T, 2) on every frame:
     interpolated, then low-passed with ``opts.sigma``; with ``opts.share_sigma`` held at their peak over
     ``2 share_sigma`` frames each way and low-passed with that wider Gaussian instead (a share still
@@ -1079,6 +1079,16 @@ def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
     return goal, E1
 
 
+def _swivel_parts(g_pos, goal, hint):
+    """The shoulders (B, T, 2, 3), the unit shoulder → wrist-goal axes, and each hint's offset from its
+    shoulder split into its part along that axis and its part across it (cm), per side (left, right)."""
+    S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
+    u = F.normalize(goal - S, dim=-1)
+    pole = hint - S
+    along = (pole * u).sum(-1, keepdim=True) * u
+    return S, u, along, pole - along
+
+
 def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
     """Elbow hints (B, T, 2, 3) turned about the shoulder → wrist-goal axis so that their swivel *angle*
     is low-passed over T with a Gaussian of ``sigma`` frames (the across-axis length kept).
@@ -1094,10 +1104,7 @@ def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
     Args:
         g_pos: (B, T, 22, 3) global joint positions, cm; goal, hint: (B, T, 2, 3) per side (left, right).
     """
-    S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
-    u = F.normalize(goal - S, dim=-1)
-    pole = hint - S
-    across = pole - (pole * u).sum(-1, keepdim=True) * u
+    S, u, along, across = _swivel_parts(g_pos, goal, hint)
     length = across.norm(dim=-1, keepdim=True)
     a = across / length.clamp(min=1e-6)
     prev = torch.cat([a[:, :1], a[:, :-1]], 1)
@@ -1107,7 +1114,7 @@ def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
     angle = torch.where(steady, turn, torch.zeros_like(turn)).cumsum(1)
     c = (gaussian_smooth(angle, float(sigma)) - angle)[..., None]
     turned = a * torch.cos(c) + torch.linalg.cross(u, a, dim=-1) * torch.sin(c)
-    return S + turned * length + (pole * u).sum(-1, keepdim=True) * u
+    return S + turned * length + along
 
 
 def smooth_swivel(g_pos, goal, hint, sigma: float):
@@ -1123,8 +1130,5 @@ def smooth_swivel(g_pos, goal, hint, sigma: float):
     Args:
         g_pos: (B, T, 22, 3) global joint positions, cm; goal, hint: (B, T, 2, 3) per side (left, right).
     """
-    S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
-    u = F.normalize(goal - S, dim=-1)
-    pole = hint - S
-    across = pole - (pole * u).sum(-1, keepdim=True) * u
+    S, _, _, across = _swivel_parts(g_pos, goal, hint)
     return S + gaussian_smooth(across, float(sigma))
