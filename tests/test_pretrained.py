@@ -170,3 +170,37 @@ def test_bundled_output_stage_is_the_recipe_files():
     assert bundled == shipped["output_placement"]
     assert set(bundled) <= {f.name for f in fields(PlacementOptions)}
     assert model.get("feature_stride", 1) == shipped.get("feature_stride", 1)  # the other inference-only setting
+
+
+def test_straight_hint_stops_a_waving_elbow_snapping_for_one_frame():
+    """Bandai's bye_childish (a fast wave) put on Mousey, onto Goblin_D_Shareyko with the bundled model:
+    on frame 56 the turn back towards Copy finds the right arm straight, its elbow hint 0.4 cm off the
+    shoulder → wrist axis, and without ``straight_hint`` the solve bent the elbow the other way for that
+    frame (12 cm off the placed arm's, back on the next). With the placed arm's elbow filling in the
+    largest second difference of the elbow over frames 50–62 drops below two thirds."""
+    from tests.conftest import shared_path
+
+    import meshret
+    from meshret.data.library import put_on_performer
+    from meshret.kinematics import forward_kinematics
+    from meshret.retarget import Retargeter
+    from meshret.rotations import rotation_6d_to_matrix
+    from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+
+    clip = shared_path("bvh", "bandai", "dataset-1", "dataset-1_bye_childish_001.bvh")
+    chars = shared_path("mixamo", "characters")
+    torch.set_num_threads(2)
+    src = meshret.load_character(chars / "Mousey.npz")
+    tgt = meshret.load_character(chars / "Goblin_D_Shareyko.npz")
+    motion = put_on_performer(meshret.load_motion(clip), src)
+    model = Retargeter.pretrained()
+    shipped = dict(model.task.net.placement_options())
+    elbow = JOINT_INDEX["RightForeArm"]
+    peaks = {}
+    for name, hint in (("off", None), ("on", 3.0)):
+        out = model.retarget(motion, src, tgt, place_arms={**shipped, "straight_hint": hint})
+        _, g = forward_kinematics(rotation_6d_to_matrix(out.rotations), out.root, tgt.skeleton.offsets,
+                                  CANONICAL_PARENTS)
+        e = g[50:63, elbow]
+        peaks[name] = float((e[2:] - 2 * e[1:-1] + e[:-2]).norm(dim=-1).max())
+    assert peaks["on"] < 0.67 * peaks["off"], peaks

@@ -30,7 +30,8 @@ Per frame and side (left, right), on the target posed with the incoming rotation
    reach), the elbow turns about the shoulder–wrist axis towards its hint; the upper arm's and the
    forearm's global rotations change by the rotation that takes their (bone, hinge) frames to the new
    ones, and the hand keeps its global orientation. Clavicles, spine, head and legs are untouched: the
-   torso's orientation is the incoming one exactly.
+   torso's orientation is the incoming one exactly. With ``soft_reach`` every solve eases the goal in
+   over the last share of the reach (soft IK), so an arm going straight does not snap its elbow.
 
 A hand's push-out can stop where one of the source's contact pairs would drift more than
 ``contact_slack`` arm radii farther apart than on the source (:func:`push_limit`). Where the source's
@@ -47,8 +48,12 @@ the excess (:func:`sink_back_share`); ``sink_share_search``, last, moves it back
 ``direction_search`` turns the two arms back towards Copy's by the least pair of such shares that leaves
 the hands pointing (to the head, to each other) no more than that cosine further from the source's
 directions than Copy's (:func:`direction_search_share`; with ``direction_spares_contacts`` not where a
-hand holds a source contact). With ``correction_sigma`` the stage's whole change to the incoming pose is low-passed at the very end
-(:func:`smooth_correction`; off in the bundled recipe: it costs held-out contacts).
+hand holds a source contact; with ``straight_hint`` a turn whose elbow hint lies on the shoulder → wrist
+axis takes the placed arm's elbow instead). With ``final_swivel_sigma`` each arm is re-solved with its
+wrist kept and its elbow's swivel low-passed. With ``correction_sigma`` the stage's whole change to the
+incoming pose (``correction_base: copy``: to Copy's, the network's residual too) is low-passed at the very
+end (:func:`smooth_correction`; off in the bundled recipe: it costs held-out contacts, and sparing the
+contacts, ``correction_spares_contacts``, gives back what it gained).
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
 jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
@@ -154,6 +159,15 @@ class PlacementOptions:
     #: back on the incoming pose: the incoming motion's own detail is kept, what the per-frame solves and
     #: searches add frame to frame (the jitter the stage adds) is smoothed
     correction_sigma: float | None = None
+    #: with ``correction_sigma``: what the low-passed change is measured from: ``"incoming"`` the incoming
+    #: rotations (a network's residual on Copy passes through as it is), ``"copy"`` Copy's (``q_copy``): the
+    #: network's residual and the stage's change are low-passed together, so neither adds jitter Copy lacks
+    correction_base: str = "incoming"
+    #: with ``correction_sigma``: where a hand holds a source contact the low-pass is undone by this times
+    #: step 1's contact strength α, at most fully (each side's arm back towards the placed, unsmoothed pose;
+    #: :func:`arms_toward_copy` with the placed pose as the goal; 2: fully from α = ½): a brief, fast touch
+    #: keeps the place the contact step gave it, the arm away from contacts stays low-passed
+    correction_spares_contacts: float = 0.0
     #: cosine, or None (off): last before ``correction_sigma``, the arms go back towards Copy's by the least
     #: shares of ``0, 1/n, …, 1`` of the way (``n`` = ``sink_steps``; both sides searched together) at which
     #: the frame's hand directions (hand → head, hand → hand, against the source's: what the
@@ -177,6 +191,21 @@ class PlacementOptions:
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
     swivel_sigma: float | None = None
+    #: frames, or None (off): last (before ``correction_sigma``), each arm re-solved with its wrist where
+    #: the stage put it and its elbow's swivel about the shoulder → wrist axis low-passed over this many
+    #: frames (:func:`smooth_swivel`; ``final_swivel_angle``: :func:`smooth_swivel_angle`)
+    final_swivel_sigma: float | None = None
+    #: share of the arm's length, or None (off): every solve eases the wrist goal in over this last share
+    #: of the reach (soft IK, :func:`two_bone`), so a near-straight arm's elbow does not snap
+    soft_reach: float | None = None
+    #: with ``soft_reach``: False eases only the turn back towards Copy's and the final swivel's solves,
+    #: not the passes' (whose push-out goals out of the body it would leave short)
+    soft_reach_passes: bool = True
+    final_swivel_angle: bool = False
+    #: cm, or None (off): with ``position_blend``, where the turn's elbow hint lies within this of the
+    #: shoulder → wrist-goal axis, the placed arm's own elbow fills in (:func:`arms_toward_copy_positions`
+    #: ``straight_hint_cm``)
+    straight_hint: float | None = None
     #: frames, or None (``sigma``): the sink guards' and the searches' shares are held at their peak over
     #: twice this many frames each way and low-passed with a Gaussian of this many (:func:`share_over_clip`),
     #: so a share that comes and goes does not swing the arm between two poses far apart within ``sigma``
@@ -193,6 +222,11 @@ class PlacementOptions:
                               f"{self.sink_share_search!r}")
         if self.correction_sigma is not None and not float(self.correction_sigma) >= 0.0:
             raise ConfigError(f"placement.correction_sigma: expected frames >= 0 or null, got {self.correction_sigma!r}")
+        if not float(self.correction_spares_contacts) >= 0.0:
+            raise ConfigError(f"placement.correction_spares_contacts: expected a number >= 0, got "
+                              f"{self.correction_spares_contacts!r}")
+        if self.correction_base not in ("incoming", "copy"):
+            raise ConfigError(f"placement.correction_base: expected 'incoming' or 'copy', got {self.correction_base!r}")
         if not 0.0 <= float(self.direction_spares_contacts) <= 1.0:
             raise ConfigError(f"placement.direction_spares_contacts: expected true, false or a share in [0, 1], got "
                               f"{self.direction_spares_contacts!r}")
@@ -201,6 +235,12 @@ class PlacementOptions:
                               f"{self.direction_search!r}")
         if self.share_sigma is not None and not float(self.share_sigma) >= 0.0:
             raise ConfigError(f"placement.share_sigma: expected frames >= 0 or null, got {self.share_sigma!r}")
+        if self.soft_reach is not None and not 0.0 <= float(self.soft_reach) <= 0.5:
+            raise ConfigError(f"placement.soft_reach: expected a share of the arm's length in [0, 0.5] or null, "
+                              f"got {self.soft_reach!r}")
+        for key in ("straight_hint", "final_swivel_sigma"):
+            if getattr(self, key) is not None and not float(getattr(self, key)) >= 0.0:
+                raise ConfigError(f"placement.{key}: expected a number >= 0 or null, got {getattr(self, key)!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
             raise ConfigError(f"placement.swivel_sigma: expected frames >= 0 or null, got {self.swivel_sigma!r}")
         if int(self.sink_steps) < 1:
@@ -214,12 +254,16 @@ def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, h, torch.linalg.cross(x, h, dim=-1)], -1)
 
 
-def two_bone(S, E, W, W_goal, E_hint):
+def two_bone(S, E, W, W_goal, E_hint, soft_reach: float | None = None):
     """New elbow and wrist positions for a wrist goal, the elbow turned towards a hint.
 
     Args:
         S, E, W: (..., 3) shoulder (upper-arm joint), elbow and wrist positions, cm.
         W_goal: (..., 3) where the wrist should go; E_hint: (..., 3) where the elbow would like to be.
+        soft_reach: share of the arm's length, or None: the goal's distance past ``(1 − soft_reach)`` of
+            the reach is eased in exponentially (soft IK: ``d0 + s (1 − exp(−(d − d0) / s))``), so the
+            elbow does not snap straight where the goal moves about at the end of the reach (near a
+            straight arm the elbow moves many times as far as the wrist).
 
     Returns:
         ``(E_new, W_new)`` (..., 3): bone lengths ``|E − S|`` and ``|W − E|`` kept; ``W_new`` is the goal,
@@ -229,6 +273,10 @@ def two_bone(S, E, W, W_goal, E_hint):
     b = (W - E).norm(dim=-1, keepdim=True)
     dv = W_goal - S
     d = dv.norm(dim=-1, keepdim=True).clamp((a - b).abs() + 1e-3, a + b - 1e-3)
+    if soft_reach:  # soft IK: the last share of the reach approached exponentially (no elbow snap)
+        soft = float(soft_reach) * (a + b)
+        d0 = a + b - soft
+        d = torch.where(d > d0, d0 + soft * (1.0 - torch.exp(-(dv.norm(dim=-1, keepdim=True) - d0) / soft)), d)
     u = F.normalize(dv, dim=-1)
     pole = E_hint - S
     v = pole - (pole * u).sum(-1, keepdim=True) * u
@@ -249,12 +297,13 @@ def _bone_rotation(x_old, x_new, h_old, h_new):
     return torch.where(ok[..., None, None], R_frame, R_swing)
 
 
-def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint):
+def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float | None = None):
     """Local rotations with both arms solved (see :func:`two_bone`).
 
     Args:
         R_local: (B, T, 22, 3, 3) local rotations; g_rot, g_pos: their global rotations and positions.
         wrist_goal, elbow_hint: (B, T, 2, 3) per side (left, right), cm.
+        soft_reach: :func:`two_bone`'s.
 
     Returns:
         (B, T, 22, 3, 3) local rotations; only the upper arms, forearms and hands change (the hands keep
@@ -264,7 +313,7 @@ def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint):
     for i, side in enumerate(SIDES):
         jS, jA, jF, jH = (JOINT_INDEX[f"{side}{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand"))
         S, E, W = g_pos[:, :, jA], g_pos[:, :, jF], g_pos[:, :, jH]
-        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i])
+        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i], soft_reach)
         h_old = torch.linalg.cross(E - S, W - E, dim=-1)
         h_new = torch.linalg.cross(E2 - S, W2 - E2, dim=-1)
         G_arm = _bone_rotation(E - S, E2 - S, h_old, h_new) @ g_rot[:, :, jA]
@@ -662,7 +711,8 @@ def arms_toward_copy_continuous(q, q_copy, share, long_way_deg: float | None = L
     return out
 
 
-def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | None = None):
+def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | None = None,
+                               straight_hint_cm: float | None = None, soft_reach: float | None = None):
     """:func:`arms_toward_copy_continuous`, then each arm re-solved (:func:`solve_arms`) so that its wrist
     lies ``share`` of the straight line from ``q``'s wrist to ``q_copy``'s, both taken from the shoulder
     (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on ``q``'s trunk,
@@ -675,7 +725,11 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     many frames (:func:`smooth_swivel_angle`; faded in over shares 0 → :data:`SWIVEL_FADE_SHARE`).
     Exact at the ends: a share of 0 gives ``q``, 1 gives ``q_copy`` (the solve leaves an arm at its
     goals as it is; with ``swivel_sigma`` a share of 1 gives Copy's wrists, the elbows' swivel
-    low-passed).
+    low-passed). ``straight_hint_cm``: where the path's elbow lies within
+    this many cm of the shoulder → wrist-goal axis (a straight arm, whose bend towards a nearer goal the
+    hint's short across part points anywhere: an elbow 12–16 cm off for one frame of a wave), ``q``'s
+    own elbow's across part is added to the hint, by ``1 − across / straight_hint_cm``. ``soft_reach``:
+    :func:`two_bone`'s.
     (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
     start = arms_toward_copy_continuous(q, q_copy, share, long_way_deg=None)  # the bones' twist unbroken
     g_rot, g_pos = root_free_pose(start, offsets)
@@ -688,10 +742,17 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
                                                   share[:, :, i, None]))
         hints.append(g_pos[:, :, jF])
     goals, hints = torch.stack(goals, 2), torch.stack(hints, 2)
+    if straight_hint_cm:  # a path elbow on the axis points the bend anywhere: q's own elbow fills in
+        S, u, along, across = _swivel_parts(g_pos, goals, hints)
+        ref = torch.stack([p0[:, :, JOINT_INDEX[f"{side}ForeArm"]] - p0[:, :, JOINT_INDEX[f"{side}Arm"]]
+                           for side in SIDES], 2)
+        ref = ref - (ref * u).sum(-1, keepdim=True) * u
+        k = (1.0 - across.norm(dim=-1, keepdim=True) / float(straight_hint_cm)).clamp(0.0, 1.0)
+        hints = S + along + across + k * ref
     if swivel_sigma:
         fade = (share / SWIVEL_FADE_SHARE).clamp(0.0, 1.0)[..., None]  # (B, T, 2, 1)
         hints = torch.lerp(hints, smooth_swivel_angle(g_pos, goals, hints, float(swivel_sigma)), fade)
-    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints)
+    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints, soft_reach)
     return matrix_to_6d(R)
 
 
@@ -835,6 +896,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         near = torch.stack([c.alpha for c in src_contacts], 2)  # (B, T', 2) the source hands' contact strength
         near = gaussian_smooth(interpolate_frames(near, idx, T) if strided else near, opts.sigma)
         R = rotation_6d_to_matrix(arms_toward_copy(q, q_copy, float(opts.copy_near_contacts) * near))
+    pass_soft = opts.soft_reach if opts.soft_reach_passes else None
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = (torch.cat(x, 1) for x in zip(*map_frame_ranges(
             lambda a, b, R=R: forward_kinematics(R[:, a:b], root[:, a:b], offs, CANONICAL_PARENTS), T)))
@@ -907,7 +969,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if opts.swivel_sigma:
             hint = smooth_swivel(g_pos, goal, hint, float(opts.swivel_sigma))
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos, goal=goal, hint=hint: solve_arms(
-            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b]), T), 1)
+            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b], pass_soft), T), 1)
     guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
               if limit is not None]
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
@@ -935,11 +997,24 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
         if opts.position_blend:
             R = rotation_6d_to_matrix(arms_toward_copy_positions(matrix_to_6d(R), q_copy, share, tgt["offsets"],
-                                                                 opts.swivel_sigma))
+                                                                 opts.swivel_sigma, opts.straight_hint,
+                                                                 opts.soft_reach))
         else:
             blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
             R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))
-    return smooth_correction(q, matrix_to_6d(R), opts.correction_sigma)
+    if opts.final_swivel_sigma:  # the elbows' swivel low-passed, the wrists where the stage put them
+        g_rot, g_pos = root_free_pose(matrix_to_6d(R), tgt["offsets"])
+        wrists = torch.stack([g_pos[:, :, JOINT_INDEX[f"{side}Hand"]] for side in SIDES], 2)
+        elbows = torch.stack([g_pos[:, :, JOINT_INDEX[f"{side}ForeArm"]] for side in SIDES], 2)
+        low = smooth_swivel_angle if opts.final_swivel_angle else smooth_swivel
+        R = solve_arms(R, g_rot, g_pos, wrists, low(g_pos, wrists, elbows, float(opts.final_swivel_sigma)),
+                       opts.soft_reach)
+    placed = matrix_to_6d(R)
+    base = q_copy if opts.correction_base == "copy" and q_copy is not None else q
+    out = smooth_correction(base, placed, opts.correction_sigma)
+    if opts.correction_sigma and opts.correction_spares_contacts:  # a hand on a contact: the placed arm
+        out = arms_toward_copy(out, placed, (float(opts.correction_spares_contacts) * alpha).clamp(0.0, 1.0))
+    return out
 
 
 def root_free_pose(q, offsets):
@@ -1027,7 +1102,8 @@ def direction_search_share(q, q_copy, src_offsets, tgt_offsets, tolerance: float
 def smooth_correction(q_in: torch.Tensor, q_out: torch.Tensor, sigma: float | None) -> torch.Tensor:
     """(B, T, 22, 6) the incoming and the placed rotations -> the placed ones with their change from the
     incoming low-passed over T (``q_in + gaussian_smooth(q_out − q_in, sigma)`` in 6D, re-orthonormalised);
-    ``q_out`` as it is (bit for bit) for ``sigma`` None or 0."""
+    ``q_out`` as it is (bit for bit) for ``sigma`` None or 0. (The rotation ``R_out R_inᵀ`` low-passed
+    instead was tried: on a fast punch it put more jitter on the hand, 1.08× Copy's against 1.06×.)"""
     if not sigma:
         return q_out
     return matrix_to_6d(rotation_6d_to_matrix(q_in + gaussian_smooth(q_out - q_in, float(sigma))))
@@ -1089,6 +1165,19 @@ def _swivel_parts(g_pos, goal, hint):
     return S, u, along, pole - along
 
 
+def _swivel_angle(u, across):
+    """(B, T, 2) each side's swivel angle about the axes ``u`` summed from frame-to-frame turns (in
+    (−π, π] each, about the current axis; 0 on the first frame), and the across parts' unit directions and
+    lengths; frames whose across part is under 1 cm (or whose previous one is) add no turn."""
+    length = across.norm(dim=-1, keepdim=True)
+    a = across / length.clamp(min=1e-6)
+    prev = torch.cat([a[:, :1], a[:, :-1]], 1)
+    prev = prev - (prev * u).sum(-1, keepdim=True) * u
+    turn = torch.atan2((u * torch.linalg.cross(prev, a, dim=-1)).sum(-1), (prev * a).sum(-1))  # (B, T, 2)
+    steady = (length[..., 0] >= 1.0) & (torch.cat([length[:, :1], length[:, :-1]], 1)[..., 0] >= 1.0)
+    return torch.where(steady, turn, torch.zeros_like(turn)).cumsum(1), a, length
+
+
 def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
     """Elbow hints (B, T, 2, 3) turned about the shoulder → wrist-goal axis so that their swivel *angle*
     is low-passed over T with a Gaussian of ``sigma`` frames (the across-axis length kept).
@@ -1105,13 +1194,7 @@ def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
         g_pos: (B, T, 22, 3) global joint positions, cm; goal, hint: (B, T, 2, 3) per side (left, right).
     """
     S, u, along, across = _swivel_parts(g_pos, goal, hint)
-    length = across.norm(dim=-1, keepdim=True)
-    a = across / length.clamp(min=1e-6)
-    prev = torch.cat([a[:, :1], a[:, :-1]], 1)
-    prev = prev - (prev * u).sum(-1, keepdim=True) * u
-    turn = torch.atan2((u * torch.linalg.cross(prev, a, dim=-1)).sum(-1), (prev * a).sum(-1))  # (B, T, 2)
-    steady = (length[..., 0] >= 1.0) & (torch.cat([length[:, :1], length[:, :-1]], 1)[..., 0] >= 1.0)
-    angle = torch.where(steady, turn, torch.zeros_like(turn)).cumsum(1)
+    angle, a, length = _swivel_angle(u, across)
     c = (gaussian_smooth(angle, float(sigma)) - angle)[..., None]
     turned = a * torch.cos(c) + torch.linalg.cross(u, a, dim=-1) * torch.sin(c)
     return S + turned * length + along

@@ -15,13 +15,13 @@ description: >-
   hands to point (to the head, to each other) within 0.01 of Copy's agreement with the source
   (direction_search; half of that turn where a hand holds a source contact, along a path continuous in
   time, the wrists on the straight line between the two arms': position_blend): held-out penetration
-  0.66x Copy and contact error 0.61x pooled over the 12 pairs, kept contacts 0.456 against Copy's 0.415,
+  0.66x Copy and contact error 0.62x pooled over the 12 pairs, kept contacts 0.456 against Copy's 0.415,
   hand cosine 0.903 against 0.862; the network alone 0.96x and 1.16x. The elbow's swivel about the
-  shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma). On three sets of 32 pairs of
-  Bandai clips (the first, where these options were chosen: 0.74x, 0.34x, jitter 1.027x, hand cosine
-  0.899 against 0.900; the second, read before the last two options were added: 0.59x, 0.30x, 1.036x, hand cosine
-  0.905 against 0.891; the third, untouched by any choice: 0.48x, 0.50x, jitter 1.073x, failing the
-  1.05x, 0.952 against 0.948; README "Its output stage"). At inference
+  shoulder -> wrist-goal axis is low-passed over 4 frames (swivel_sigma), and where the turn back
+  finds an arm straight its elbow hint comes from the placed arm (straight_hint). On three sets of 32 pairs of
+  Bandai clips (the first, where these options were chosen: 0.73x, 0.34x, jitter 1.026x, hand cosine
+  0.899 against 0.900; the second, read before the last three options were added: 0.59x, 0.30x, 1.034x, hand cosine 0.905 against 0.891; the third:
+  0.48x, 0.51x, jitter 1.071x, failing the 1.05x, 0.952 against 0.948; README "Its output stage"). At inference
   the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores
   on the seen pairs, about 1.7x faster.
 seed: 0
@@ -67,7 +67,7 @@ model:
    output_placement: {push: true, mirror: true, contact_margin: 0.5, passes: 3, max_push: 0.35, stride: 3,
                       arm_samples: 128, copy_near_contacts: 1.0, contact_hold: 3, sink_guard: 2.0,
                       sink_share_search: 0.05, direction_search: 0.01, direction_spares_contacts: 0.5,
-                      continuous_blend: true, position_blend: true, swivel_sigma: 4},
+                      continuous_blend: true, position_blend: true, swivel_sigma: 4, straight_hint: 3},
    # inference only: the per-frame latents on every 3rd frame, interpolated between (the temporal head on
    # every frame); on the 32 seen pairs the same scores as every frame, about 1.7x faster end to end
    feature_stride: 3}

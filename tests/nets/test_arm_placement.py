@@ -39,6 +39,29 @@ def test_two_bone_stops_at_the_reach_on_the_goal_line():
     assert float(W2[0, :2].abs().max()) < 1e-3
 
 
+def test_soft_reach_eases_the_last_share_of_the_reach_and_leaves_nearer_goals_alone():
+    """Soft IK (arm 30 + 25 cm, soft share 0.1: the last 5.5 cm eased): goals nearer than 49.5 cm are
+    reached exactly; farther ones stop at ``49.5 + 5.5 (1 − exp(−(d − 49.5) / 5.5))``, short of the
+    reach, increasing with the goal's distance, continuous at 49.5; the elbow's bend changes less per
+    centimetre of the goal there than the hard solve's does."""
+    S, E, W = torch.zeros(1, 3), torch.tensor([[30.0, 0, 0]]), torch.tensor([[30.0, -25.0, 0]])
+    dist = torch.linspace(40.0, 70.0, 301)
+    goal = torch.zeros(301, 3)
+    goal[:, 2] = dist
+    hint = torch.tensor([[0.0, -1.0, 20.0]]).expand(301, 3)
+    E_soft, W_soft = two_bone(S.expand(301, 3), E.expand(301, 3), W.expand(301, 3), goal, hint, soft_reach=0.1)
+    E_hard, W_hard = two_bone(S.expand(301, 3), E.expand(301, 3), W.expand(301, 3), goal, hint)
+    reached = W_soft[:, 2]
+    expect = torch.where(dist > 49.5, 49.5 + 5.5 * (1 - torch.exp(-(dist - 49.5) / 5.5)), dist)
+    assert torch.allclose(reached, expect.clamp(max=55.0 - 1e-3), atol=1e-3)
+    assert torch.allclose(W_soft[dist <= 49.5], W_hard[dist <= 49.5], atol=1e-4)
+    assert bool((reached[1:] >= reached[:-1] - 1e-5).all()) and float(reached.max()) < 55.0
+    assert torch.allclose((E_soft - S).norm(dim=-1), torch.full((301,), 30.0), atol=1e-3)
+    near_end = (dist > 52.0) & (dist < 55.0)  # where the hard solve straightens the arm
+    step = lambda e: (e[1:] - e[:-1]).norm(dim=-1)[near_end[1:]].max()  # noqa: E731  cm of elbow per 0.1 cm
+    assert float(step(E_soft)) < 0.5 * float(step(E_hard))
+
+
 def test_solve_arms_puts_the_wrists_on_their_goals_and_keeps_the_rest():
     from meshret.procedural.bodies import make_character
 
@@ -463,13 +486,11 @@ def test_push_limit_stops_the_hand_where_a_source_contact_would_loosen_by_the_sl
     assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0, start=start)) == pytest.approx(0.1, abs=1e-5)
 
 
-def test_a_brief_touch_is_reached_when_held_and_averaged_away_when_not(tiny_library):
-    """A hand-on-chest pose held for 3 frames between arms-down frames: the low-pass leaves the plain
-    placement a fraction of the pull on those frames; ``contact_hold`` reaches the contact there."""
+def _brief_touch(tiny_library):
+    """A generated hand-on-chest clip's frame with the most source contact pairs held for 3 frames between
+    20 frames each side of one with none: ``(source, target, clip, geometry)``."""
     from meshret.evaluate import MetricGeometry, pose
-    from meshret.metrics import contact_error
     from meshret.motion import Motion
-    from meshret.retarget import Retargeter
 
     torch.set_num_threads(1)
     clip = next(c for c in tiny_library.clips if c.motion == "hand_on_chest_00")
@@ -477,14 +498,24 @@ def test_a_brief_touch_is_reached_when_held_and_averaged_away_when_not(tiny_libr
     target = next(c for n, c in tiny_library.characters.items() if n != clip.character)
     motion = Motion(clip.root, clip.rotations, clip.fps).resample(30.0)
     geometry = MetricGeometry("paper")
-    # the clip's frame with the most source contact pairs (hand on chest), and one with none
     posed = pose(source, motion, geometry, 1000)
     hands, body = geometry.hand_sensors, geometry.body_sensors
     near = (torch.cdist(posed.sensors[:, hands], posed.sensors[:, body]) < 2.0 * float(source.arm_radius)).sum((1, 2))
     touch, rest = int(near.argmax()), int(near.argmin())
     assert int(near[rest]) == 0 < int(near[touch])
     order = [rest] * 20 + [touch] * 3 + [rest] * 20
-    brief = Motion(motion.root[order], motion.rotations[order], 30.0)
+    return source, target, Motion(motion.root[order], motion.rotations[order], 30.0), geometry
+
+
+def test_a_brief_touch_is_reached_when_held_and_averaged_away_when_not(tiny_library):
+    """A hand-on-chest pose held for 3 frames between arms-down frames: the low-pass leaves the plain
+    placement a fraction of the pull on those frames; ``contact_hold`` reaches the contact there."""
+    from meshret.evaluate import pose
+    from meshret.metrics import contact_error
+    from meshret.retarget import Retargeter
+
+    source, target, brief, geometry = _brief_touch(tiny_library)
+    hands, body = geometry.hand_sensors, geometry.body_sensors
     copy = Retargeter.copy()
     opts = {"push": False, "stride": 1}
     out = {"plain": copy.retarget(brief, source, target, place_arms=opts),
@@ -672,6 +703,11 @@ def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
                                           ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
                                           ({"sink_steps": 0}, "sink_steps: expected a whole number"),
                                           ({"correction_sigma": -1.0}, "correction_sigma: expected frames"),
+                                          ({"correction_base": "network"}, "correction_base: expected"),
+                                          ({"correction_spares_contacts": -1}, "correction_spares_contacts: "),
+                                          ({"soft_reach": 0.8}, "soft_reach: expected a share"),
+                                          ({"straight_hint": -1.0}, "straight_hint: expected"),
+                                          ({"final_swivel_sigma": -2}, "final_swivel_sigma: expected"),
                                           ({"direction_search": -0.1}, "direction_search: expected a cosine"),
                                           ({"direction_spares_contacts": 1.5}, "direction_spares_contacts: expected")])
 def test_sink_search_options_name_the_bad_key(bad, message):
@@ -1217,3 +1253,104 @@ def test_continuous_blend_without_the_long_way_limit_goes_on_round():
         last = rotation_6d_to_matrix(arms_toward_copy_continuous(q, q_copy, half, limit))[0, -1, arm]
         want = R[0, -1, arm] @ roma.rotvec_to_rotmat(torch.deg2rad(torch.tensor(deg)) * axis)
         assert torch.allclose(last, want, atol=1e-4)
+
+
+def test_correction_from_copy_low_passes_the_incoming_residual_too():
+    """``correction_base: copy``: a network's frame-to-frame noisy residual on Copy's arm (a raised left
+    arm, far from the body: the stage itself changes nothing) is low-passed with the stage's change, its
+    steady part kept; measured from the incoming pose (the default) the residual passes through as it is."""
+    import roma
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import as_layout, pose_sensors
+
+    a, b = make_character("average", seed=0), make_character("obese", seed=1)
+    src, tgt = _bank_pair(a, b)
+    T = 40
+    R_copy = torch.eye(3).repeat(1, T, 22, 1, 1)  # the T-pose: no contacts, nothing inside
+    root = a.rest_joints[0].expand(1, T, 3).clone()
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], R_copy, root, src["offsets"], CANONICAL_PARENTS)
+    arm = JOINT_INDEX["LeftArm"]
+    steady = torch.tensor([0.3, 0.0, 0.0])
+    noise = 0.1 * torch.randn(T, 3, generator=torch.Generator().manual_seed(3))
+    R_in = R_copy.clone()
+    R_in[0, :, arm] = roma.rotvec_to_rotmat(steady + noise)
+    q_in, q_copy = matrix_to_6d(R_in), matrix_to_6d(R_copy)
+
+    def placed(base):
+        opts = PlacementOptions(correction_sigma=3.0, correction_base=base)
+        return place_arms(q_in, root, src, tgt, posed, as_layout("paper"), None, opts, q_copy=q_copy)
+
+    def roughness(q):
+        d = q[0, :, arm]
+        return float((d[2:] - 2 * d[1:-1] + d[:-2]).norm(dim=-1).mean())
+
+    incoming, from_copy = placed("incoming"), placed("copy")
+    assert torch.allclose(incoming, q_in, atol=1e-4)  # the stage moved nothing: the residual as it came
+    assert roughness(from_copy) < 0.25 * roughness(q_in), (roughness(from_copy), roughness(q_in))
+    turned = roma.rotmat_to_rotvec(rotation_6d_to_matrix(from_copy[0, 5:-5, arm])).mean(0)
+    assert torch.allclose(turned, steady + noise[5:-5].mean(0), atol=0.03), turned
+    others = [j for j in range(22) if j != arm]
+    assert torch.allclose(from_copy[:, :, others], q_copy[:, :, others], atol=1e-5)
+
+
+
+def test_correction_spares_a_brief_touch_the_low_pass_would_blur(tiny_library):
+    """The brief hand-on-chest touch (held over 6 frames): the stage's change low-passed from Copy over 4
+    frames loosens the contact; with ``correction_spares_contacts`` the arm holding it keeps the placed
+    pose (contact error within 2x the unsmoothed placement's, a tenth of the low-passed one's)."""
+    from meshret.evaluate import pose
+    from meshret.metrics import contact_error
+    from meshret.retarget import Retargeter
+
+    source, target, brief, geometry = _brief_touch(tiny_library)
+    hands, body = geometry.hand_sensors, geometry.body_sensors
+    copy = Retargeter.copy()
+    opts = {"push": False, "stride": 1, "contact_hold": 6}
+    smooth = {**opts, "correction_sigma": 4.0, "correction_base": "copy"}
+    out = {"placed": copy.retarget(brief, source, target, place_arms=opts),
+           "smoothed": copy.retarget(brief, source, target, place_arms=smooth),
+           "spared": copy.retarget(brief, source, target, place_arms={**smooth, "correction_spares_contacts": 1.0})}
+    src_posed = pose(source, brief, geometry, 1000)
+    errors = {name: float(contact_error(src_posed.sensors, p.sensors, hands, body, src_posed.valid, p.valid,
+                                        float(source.arm_radius), float(target.arm_radius))[0])
+              for name, p in ((n, pose(target, m, geometry, 1000)) for n, m in out.items())}
+    assert errors["smoothed"] > 10.0 * errors["spared"], errors
+    assert errors["spared"] < 2.0 * errors["placed"], errors
+
+
+
+def test_final_swivel_keeps_the_wrists_and_steadies_a_wobbling_elbow():
+    """``final_swivel_sigma``: a bent left arm held out sideways whose elbow wobbles about the shoulder →
+    wrist axis from frame to frame (the wrist still): the wrists stay where they were (within 0.01 cm),
+    the elbow's frame-to-frame second difference drops below half of the incoming one."""
+    import roma
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import as_layout, pose_sensors
+
+    a, b = make_character("average", seed=0), make_character("average", seed=1)
+    src, tgt = _bank_pair(a, b)
+    T = 40
+    R = torch.eye(3).repeat(1, T, 22, 1, 1)
+    arm, fore = JOINT_INDEX["LeftArm"], JOINT_INDEX["LeftForeArm"]
+    R[0, :, fore] = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 1.2]))  # the elbow bent 69 degrees
+    root = a.rest_joints[0].expand(1, T, 3).clone()
+    _, g0 = forward_kinematics(R, root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    axis = torch.nn.functional.normalize(g0[0, 0, JOINT_INDEX["LeftHand"]] - g0[0, 0, arm], dim=-1)
+    wobble = 0.3 * torch.randn(T, generator=torch.Generator().manual_seed(4))
+    # turning the upper arm about the shoulder -> wrist axis swings the elbow and leaves the wrist
+    shoulder_global = torch.eye(3)  # every joint above is the identity here
+    R[0, :, arm] = roma.rotvec_to_rotmat(axis[None] * wobble[:, None]) @ shoulder_global
+    q = matrix_to_6d(R)
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], R, root, src["offsets"], CANONICAL_PARENTS)
+    opts = PlacementOptions(contact=False, push=False, final_swivel_sigma=3.0)
+    out = place_arms(q, root, src, tgt, posed, as_layout("paper"), None, opts)
+    _, g_in = forward_kinematics(R, root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    _, g_out = forward_kinematics(rotation_6d_to_matrix(out), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
+    hand = JOINT_INDEX["LeftHand"]
+    assert torch.allclose(g_out[0, :, hand], g_in[0, :, hand], atol=1e-2)
+
+    def roughness(g):
+        e = g[0, :, fore]
+        return float((e[2:] - 2 * e[1:-1] + e[:-2]).norm(dim=-1).mean())
+
+    assert roughness(g_out) < 0.5 * roughness(g_in), (roughness(g_out), roughness(g_in))
