@@ -21,7 +21,8 @@ description: >-
   finds an arm straight its elbow hint comes from the placed arm (straight_hint). On three sets of 32 pairs of
   Bandai clips (the first, where these options were chosen: 0.73x, 0.34x, jitter 1.026x, hand cosine
   0.899 against 0.900; the second, read before the last three options were added: 0.59x, 0.30x, 1.034x, hand cosine 0.905 against 0.891; the third:
-  0.48x, 0.51x, jitter 1.071x, failing the 1.05x, 0.952 against 0.948; README "Its output stage"). At inference
+  0.48x, 0.51x, jitter 1.071x, failing the 1.05x, 0.952 against 0.948; a fourth, made and read once
+  this session: 0.54x, 0.46x, jitter 1.059x, failing it too; README "Its output stage"). At inference
   the latents are computed on every 3rd frame (model.feature_stride) and interpolated: the same scores
   on the seen pairs, about 1.7x faster.
 seed: 0
