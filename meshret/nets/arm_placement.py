@@ -193,7 +193,7 @@ class PlacementOptions:
     swivel_sigma: float | None = None
     #: frames, or None (off): last (before ``correction_sigma``), each arm re-solved with its wrist where
     #: the stage put it and its elbow's swivel about the shoulder → wrist axis low-passed over this many
-    #: frames (:func:`smooth_swivel`; ``final_swivel_angle``: :func:`smooth_swivel_angle`)
+    #: frames (:func:`smooth_swivel`)
     final_swivel_sigma: float | None = None
     #: share of the arm's length, or None (off): every solve eases the wrist goal in over this last share
     #: of the reach (soft IK, :func:`two_bone`), so a near-straight arm's elbow does not snap
@@ -201,7 +201,6 @@ class PlacementOptions:
     #: with ``soft_reach``: False eases only the turn back towards Copy's and the final swivel's solves,
     #: not the passes' (whose push-out goals out of the body it would leave short)
     soft_reach_passes: bool = True
-    final_swivel_angle: bool = False
     #: cm, or None (off): with ``position_blend``, where the turn's elbow hint lies within this of the
     #: shoulder → wrist-goal axis, the placed arm's own elbow fills in (:func:`arms_toward_copy_positions`
     #: ``straight_hint_cm``)
@@ -272,11 +271,12 @@ def two_bone(S, E, W, W_goal, E_hint, soft_reach: float | None = None):
     a = (E - S).norm(dim=-1, keepdim=True)
     b = (W - E).norm(dim=-1, keepdim=True)
     dv = W_goal - S
-    d = dv.norm(dim=-1, keepdim=True).clamp((a - b).abs() + 1e-3, a + b - 1e-3)
+    dist = dv.norm(dim=-1, keepdim=True)
+    d = dist.clamp((a - b).abs() + 1e-3, a + b - 1e-3)
     if soft_reach:  # soft IK: the last share of the reach approached exponentially (no elbow snap)
         soft = float(soft_reach) * (a + b)
         d0 = a + b - soft
-        d = torch.where(d > d0, d0 + soft * (1.0 - torch.exp(-(dv.norm(dim=-1, keepdim=True) - d0) / soft)), d)
+        d = torch.where(d > d0, d0 + soft * (1.0 - torch.exp(-(dist - d0) / soft)), d)
     u = F.normalize(dv, dim=-1)
     pole = E_hint - S
     v = pole - (pole * u).sum(-1, keepdim=True) * u
@@ -1006,8 +1006,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         g_rot, g_pos = root_free_pose(matrix_to_6d(R), tgt["offsets"])
         wrists = torch.stack([g_pos[:, :, JOINT_INDEX[f"{side}Hand"]] for side in SIDES], 2)
         elbows = torch.stack([g_pos[:, :, JOINT_INDEX[f"{side}ForeArm"]] for side in SIDES], 2)
-        low = smooth_swivel_angle if opts.final_swivel_angle else smooth_swivel
-        R = solve_arms(R, g_rot, g_pos, wrists, low(g_pos, wrists, elbows, float(opts.final_swivel_sigma)),
+        R = solve_arms(R, g_rot, g_pos, wrists, smooth_swivel(g_pos, wrists, elbows, float(opts.final_swivel_sigma)),
                        opts.soft_reach)
     placed = matrix_to_6d(R)
     base = q_copy if opts.correction_base == "copy" and q_copy is not None else q
@@ -1165,19 +1164,6 @@ def _swivel_parts(g_pos, goal, hint):
     return S, u, along, pole - along
 
 
-def _swivel_angle(u, across):
-    """(B, T, 2) each side's swivel angle about the axes ``u`` summed from frame-to-frame turns (in
-    (−π, π] each, about the current axis; 0 on the first frame), and the across parts' unit directions and
-    lengths; frames whose across part is under 1 cm (or whose previous one is) add no turn."""
-    length = across.norm(dim=-1, keepdim=True)
-    a = across / length.clamp(min=1e-6)
-    prev = torch.cat([a[:, :1], a[:, :-1]], 1)
-    prev = prev - (prev * u).sum(-1, keepdim=True) * u
-    turn = torch.atan2((u * torch.linalg.cross(prev, a, dim=-1)).sum(-1), (prev * a).sum(-1))  # (B, T, 2)
-    steady = (length[..., 0] >= 1.0) & (torch.cat([length[:, :1], length[:, :-1]], 1)[..., 0] >= 1.0)
-    return torch.where(steady, turn, torch.zeros_like(turn)).cumsum(1), a, length
-
-
 def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
     """Elbow hints (B, T, 2, 3) turned about the shoulder → wrist-goal axis so that their swivel *angle*
     is low-passed over T with a Gaussian of ``sigma`` frames (the across-axis length kept).
@@ -1194,7 +1180,13 @@ def smooth_swivel_angle(g_pos, goal, hint, sigma: float):
         g_pos: (B, T, 22, 3) global joint positions, cm; goal, hint: (B, T, 2, 3) per side (left, right).
     """
     S, u, along, across = _swivel_parts(g_pos, goal, hint)
-    angle, a, length = _swivel_angle(u, across)
+    length = across.norm(dim=-1, keepdim=True)
+    a = across / length.clamp(min=1e-6)
+    prev = torch.cat([a[:, :1], a[:, :-1]], 1)
+    prev = prev - (prev * u).sum(-1, keepdim=True) * u
+    turn = torch.atan2((u * torch.linalg.cross(prev, a, dim=-1)).sum(-1), (prev * a).sum(-1))  # (B, T, 2)
+    steady = (length[..., 0] >= 1.0) & (torch.cat([length[:, :1], length[:, :-1]], 1)[..., 0] >= 1.0)
+    angle = torch.where(steady, turn, torch.zeros_like(turn)).cumsum(1)
     c = (gaussian_smooth(angle, float(sigma)) - angle)[..., None]
     turned = a * torch.cos(c) + torch.linalg.cross(u, a, dim=-1) * torch.sin(c)
     return S + turned * length + along
