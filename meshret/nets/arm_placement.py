@@ -201,6 +201,12 @@ class PlacementOptions:
     #: with ``soft_reach``: False eases only the turn back towards Copy's and the final swivel's solves,
     #: not the passes' (whose push-out goals out of the body it would leave short)
     soft_reach_passes: bool = True
+    #: frames, or None (off): first of all, the incoming rotations' change from Copy's (``q − q_copy`` in 6D,
+    #: a network's residual) is low-passed over time with a Gaussian of this many frames
+    #: (:func:`smooth_correction` from Copy; joints the residual never moves stay Copy's exactly): the
+    #: bundled network's latents, computed on every 3rd frame and interpolated linearly, make its residual
+    #: piecewise linear in time, a 3-frame zigzag in the wrists' acceleration (needs ``q_copy``)
+    residual_sigma: float | None = None
     #: cm, or None (off): with ``position_blend``, where the turn's elbow hint lies within this of the
     #: shoulder → wrist-goal axis, the placed arm's own elbow fills in (:func:`arms_toward_copy_positions`
     #: ``straight_hint_cm``)
@@ -237,7 +243,7 @@ class PlacementOptions:
         if self.soft_reach is not None and not 0.0 <= float(self.soft_reach) <= 0.5:
             raise ConfigError(f"placement.soft_reach: expected a share of the arm's length in [0, 0.5] or null, "
                               f"got {self.soft_reach!r}")
-        for key in ("straight_hint", "final_swivel_sigma"):
+        for key in ("straight_hint", "final_swivel_sigma", "residual_sigma"):
             if getattr(self, key) is not None and not float(getattr(self, key)) >= 0.0:
                 raise ConfigError(f"placement.{key}: expected a number >= 0 or null, got {getattr(self, key)!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
@@ -849,6 +855,9 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         (B, T, 22, 6) local rotations.
     """
     opts = opts or PlacementOptions()
+    if opts.residual_sigma and q_copy is not None:  # the network's residual without its frame-to-frame roughness
+        moved = (q != q_copy).flatten(-1).any(-1).any(1, keepdim=True)[..., None]  # (B, 1, 22, 1) joints it moves
+        q = torch.where(moved, smooth_correction(q_copy, q, float(opts.residual_sigma)), q_copy)
     hands, body = layout.contact_groups()
     sides = hand_sensor_sides(layout.coords(), layout.bones, hands)
     R = rotation_6d_to_matrix(q)

@@ -146,6 +146,41 @@ def _bank_pair(a, b):
     return bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
 
 
+def test_residual_sigma_low_passes_the_incoming_residual_from_copy_and_keeps_a_steady_one():
+    """Copy a T-pose, the incoming pose Copy plus a left-arm residual that is a steady turn with a
+    frame-to-frame flicker on top (a windowed network's roughness), the stage's own moves off (no contacts,
+    no push-out): without ``residual_sigma`` the output is the incoming pose; with it the residual's second
+    difference drops many times over and its mean over the clip stays the steady turn; a residual of zero
+    stays Copy."""
+    import roma
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import as_layout, pose_sensors
+
+    a, b = make_character("average", seed=0), make_character("obese", seed=1)
+    src, tgt = _bank_pair(a, b)
+    T = 40
+    R_copy = torch.eye(3).repeat(1, T, 22, 1, 1)
+    root = a.rest_joints[0].expand(1, T, 3).clone()
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], R_copy, root, src["offsets"], CANONICAL_PARENTS)
+    flicker = 0.15 * torch.tensor([(-1.0) ** t for t in range(T)])
+    R = R_copy.clone()
+    j = JOINT_INDEX["LeftArm"]
+    R[0, :, j] = roma.rotvec_to_rotmat(torch.stack([torch.zeros(T), 0.4 + flicker, torch.zeros(T)], -1))
+    q, q_copy = matrix_to_6d(R), matrix_to_6d(R_copy)
+    still = dict(contact=False, push=False)
+    run = lambda q_in, **o: place_arms(q_in, root, src, tgt, posed, as_layout("paper"), None,  # noqa: E731
+                                       PlacementOptions(**still, **o), q_copy=q_copy)
+    plain, smooth = run(q), run(q, residual_sigma=3)
+    assert torch.allclose(plain, q, atol=1e-5)
+    angle = lambda x: roma.rotmat_to_rotvec(rotation_6d_to_matrix(x)[0, :, j])[:, 1]  # noqa: E731
+    rough = lambda y: float((y[2:] - 2 * y[1:-1] + y[:-2]).abs().mean())  # noqa: E731
+    assert rough(angle(smooth)) < 0.05 * rough(angle(plain))
+    assert float(angle(smooth)[5:-5].mean()) == pytest.approx(0.4, abs=0.02)
+    assert torch.equal(run(q_copy, residual_sigma=3), q_copy)  # no residual: Copy exactly
+    others = [i for i in range(22) if i != j]
+    assert torch.equal(smooth[:, :, others], q_copy[:, :, others])  # the joints the residual leaves alone too
+
+
 def test_place_arms_leaves_a_pose_without_contacts_or_penetration_unchanged():
     from meshret.procedural.bodies import make_character
     from meshret.sensors import as_layout, pose_sensors
@@ -656,6 +691,28 @@ def _sunk_arm_scene():
     return src, tgt, target, q_sunk, q_copy, root, posed, smp
 
 
+def test_soft_reach_passes_false_leaves_the_passes_solves_hard():
+    """The sunk, straight left arm pushed out of an obese torso (no contacts, no turn, no final re-solve):
+    ``soft_reach`` eases the pass's solve (the arm differs from the hard solve's); with
+    ``soft_reach_passes: false`` only the turn and the final re-solve would ease, so here the output is the
+    hard solve's exactly; the right arm, not pushed, is the same in all three."""
+    from meshret.body_sdf import body_sdf
+    from meshret.sensors import as_layout
+
+    src, tgt, target, q_sunk, q_copy, root, posed, smp = _sunk_arm_scene()
+    args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
+    common = dict(contact=False, passes=1, stride=1, max_push=0.5)
+    run = lambda **o: rotation_6d_to_matrix(place_arms(q_sunk, root, src, tgt, posed, *args,  # noqa: E731
+                                                       PlacementOptions(**common, **o), sdf=body_sdf(target)))
+    hard, soft, off = run(), run(soft_reach=0.3), run(soft_reach=0.3, soft_reach_passes=False)
+    left = [JOINT_INDEX[f"Left{n}"] for n in ("Arm", "ForeArm")]
+    right = [JOINT_INDEX[f"Right{n}"] for n in ("Arm", "ForeArm", "Hand")]
+    assert not torch.allclose(hard[:, :, left], rotation_6d_to_matrix(q_sunk)[:, :, left], atol=1e-3)  # pushed
+    assert not torch.allclose(soft[:, :, left], hard[:, :, left], atol=1e-3)
+    assert torch.equal(off, hard)
+    assert torch.allclose(soft[:, :, right], hard[:, :, right], atol=1e-6)
+
+
 @pytest.mark.parametrize("guard", [{"sink_guard": 0.1}, {"sink_share_guard": 0.05}])
 def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other(guard):
     """An incoming left arm swung into the torso, Copy's arms out (the T-pose), the stage's own moves
@@ -707,6 +764,7 @@ def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
                                           ({"correction_spares_contacts": -1}, "correction_spares_contacts: "),
                                           ({"soft_reach": 0.8}, "soft_reach: expected a share"),
                                           ({"straight_hint": -1.0}, "straight_hint: expected"),
+                                          ({"residual_sigma": -1.0}, "residual_sigma: expected"),
                                           ({"final_swivel_sigma": -2}, "final_swivel_sigma: expected"),
                                           ({"direction_search": -0.1}, "direction_search: expected a cosine"),
                                           ({"direction_spares_contacts": 1.5}, "direction_spares_contacts: expected")])
