@@ -8,7 +8,8 @@ body signed-distance grid, per frame, and moves the arms there with an analytic 
 no weights and reads the network's pose (or Copy's), so any checkpoint can use it; it is differentiable
 in the pose (a loss could train a network through it; the bundled one was not).
 
-Per frame and side (left, right), on the target posed with the incoming rotations:
+With ``residual_sigma`` the incoming pose's change from Copy's (a network's residual) is first low-passed
+over time. Then, per frame and side (left, right), on the target posed with the incoming rotations:
 
 1. **Contact transfer** (the DMI field's idea, for the near pairs only). A hand sensor ``k`` within
    ``reach`` arm radii of a body sensor ``l`` on the source has the offset ``o = F_l^A (p_k − p_l)`` in

@@ -9,7 +9,8 @@ description: >-
   with the procedural bodies; Mutant and Goblin_D_Shareyko and three Mixamo clips held out.
   At inference the arm placement runs after it (model.output_placement; --no-place-arms leaves it out),
   first low-passing the network's residual on Copy over 3 frames (residual_sigma: the latents on every
-  3rd frame, interpolated linearly, put a 3-frame zigzag in the wrists' acceleration), then placing the hands from Copy's arms where the source's hand is near its body (copy_near_contacts) and
+  3rd frame, interpolated linearly, put a 3-frame zigzag in the wrists' acceleration), then placing the
+  hands from Copy's arms where the source's hand is near its body (copy_near_contacts) and
   never sinking an arm much deeper than Copy does (sink_guard), then taking each arm back towards
   Copy's only as far as it takes to have at most 5 % more of its samples inside the body than Copy's
   (sink_share_search), and last turning the arms back towards Copy's only as far as it takes for the

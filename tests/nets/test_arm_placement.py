@@ -146,6 +146,21 @@ def _bank_pair(a, b):
     return bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
 
 
+def _t_pose_scene(T):
+    """An average source and an obese target (bank entries), Copy in the T-pose over ``T`` frames (no
+    contacts, nothing inside), the root at the source's rest hips, the source's posed sensors:
+    ``(src, tgt, root, posed, R_copy (1, T, 22, 3, 3))``."""
+    from meshret.procedural.bodies import make_character
+    from meshret.sensors import pose_sensors
+
+    a, b = make_character("average", seed=0), make_character("obese", seed=1)
+    src, tgt = _bank_pair(a, b)
+    R_copy = torch.eye(3).repeat(1, T, 22, 1, 1)
+    root = a.rest_joints[0].expand(1, T, 3).clone()
+    posed = pose_sensors(src["sensors"], src["sensor_weights"], R_copy, root, src["offsets"], CANONICAL_PARENTS)
+    return src, tgt, root, posed, R_copy
+
+
 def test_residual_sigma_low_passes_the_incoming_residual_from_copy_and_keeps_a_steady_one():
     """Copy a T-pose, the incoming pose Copy plus a left-arm residual that is a steady turn with a
     frame-to-frame flicker on top (a windowed network's roughness), the stage's own moves off (no contacts,
@@ -153,15 +168,10 @@ def test_residual_sigma_low_passes_the_incoming_residual_from_copy_and_keeps_a_s
     difference drops many times over and its mean over the clip stays the steady turn; a residual of zero
     stays Copy."""
     import roma
-    from meshret.procedural.bodies import make_character
-    from meshret.sensors import as_layout, pose_sensors
+    from meshret.sensors import as_layout
 
-    a, b = make_character("average", seed=0), make_character("obese", seed=1)
-    src, tgt = _bank_pair(a, b)
     T = 40
-    R_copy = torch.eye(3).repeat(1, T, 22, 1, 1)
-    root = a.rest_joints[0].expand(1, T, 3).clone()
-    posed = pose_sensors(src["sensors"], src["sensor_weights"], R_copy, root, src["offsets"], CANONICAL_PARENTS)
+    src, tgt, root, posed, R_copy = _t_pose_scene(T)
     flicker = 0.15 * torch.tensor([(-1.0) ** t for t in range(T)])
     R = R_copy.clone()
     j = JOINT_INDEX["LeftArm"]
@@ -1318,15 +1328,10 @@ def test_correction_from_copy_low_passes_the_incoming_residual_too():
     arm, far from the body: the stage itself changes nothing) is low-passed with the stage's change, its
     steady part kept; measured from the incoming pose (the default) the residual passes through as it is."""
     import roma
-    from meshret.procedural.bodies import make_character
-    from meshret.sensors import as_layout, pose_sensors
+    from meshret.sensors import as_layout
 
-    a, b = make_character("average", seed=0), make_character("obese", seed=1)
-    src, tgt = _bank_pair(a, b)
     T = 40
-    R_copy = torch.eye(3).repeat(1, T, 22, 1, 1)  # the T-pose: no contacts, nothing inside
-    root = a.rest_joints[0].expand(1, T, 3).clone()
-    posed = pose_sensors(src["sensors"], src["sensor_weights"], R_copy, root, src["offsets"], CANONICAL_PARENTS)
+    src, tgt, root, posed, R_copy = _t_pose_scene(T)  # the T-pose: no contacts, nothing inside
     arm = JOINT_INDEX["LeftArm"]
     steady = torch.tensor([0.3, 0.0, 0.0])
     noise = 0.1 * torch.randn(T, 3, generator=torch.Generator().manual_seed(3))
