@@ -31,30 +31,26 @@ over time. Then, per frame and side (left, right), on the target posed with the 
    reach), the elbow turns about the shoulder–wrist axis towards its hint; the upper arm's and the
    forearm's global rotations change by the rotation that takes their (bone, hinge) frames to the new
    ones, and the hand keeps its global orientation. Clavicles, spine, head and legs are untouched: the
-   torso's orientation is the incoming one exactly. With ``soft_reach`` every solve eases the goal in
-   over the last share of the reach (soft IK), so an arm going straight does not snap its elbow.
-
-A hand's push-out can stop where one of the source's contact pairs would drift more than
-``contact_slack`` arm radii farther apart than on the source (:func:`push_limit`). Where the source's
-two hands are together (a clap; ``hand_pair``), the two wrists' goals can keep their offset and move by
-the mean of their displacements (:func:`hand_pair_goals`), so the push-out takes a clap out of a broad
-chest instead of parting the hands.
+   torso's orientation is the incoming one exactly. With ``swivel_sigma`` the elbow hints' swivel about
+   the shoulder → wrist-goal axis is low-passed over time first, so a bent arm does not flip its elbow.
 
 After the passes, two guards compare each side's arm with Copy's in the distance grid
-(:func:`arm_sink_depths`, per side and strided frame): ``sink_guard`` / ``sink_share_guard`` put an arm
-sunk deeper than Copy's (mean depth, or share of samples inside) back towards Copy's in proportion to
-the excess (:func:`sink_back_share`); ``sink_share_search``, last, moves it back only by the least of
+(:func:`arm_sink_depths`, per side and strided frame): ``sink_guard`` puts an arm sunk deeper than
+Copy's (its samples' mean depth) back towards Copy's in proportion to the excess
+(:func:`sink_back_share`); ``sink_share_search``, last, moves it back only by the least of
 ``0, 1/n, …, 1`` of the way that leaves at most that share more of its samples inside than Copy's
 (:func:`sink_search_share`), so a contact the arm reaches from outside the body is kept. Last,
 ``direction_search`` turns the two arms back towards Copy's by the least pair of such shares that leaves
 the hands pointing (to the head, to each other) no more than that cosine further from the source's
 directions than Copy's (:func:`direction_search_share`; with ``direction_spares_contacts`` not where a
 hand holds a source contact; with ``straight_hint`` a turn whose elbow hint lies on the shoulder → wrist
-axis takes the placed arm's elbow instead). With ``final_swivel_sigma`` each arm is re-solved with its
-wrist kept and its elbow's swivel low-passed. With ``correction_sigma`` the stage's whole change to the
-incoming pose (``correction_base: copy``: to Copy's, the network's residual too) is low-passed at the very
-end (:func:`smooth_correction`; off in the bundled recipe: it costs held-out contacts, and sparing the
-contacts, ``correction_spares_contacts``, gives back what it gained).
+axis takes the placed arm's elbow instead).
+
+Options measured and removed (their figures are in the README's "Its output stage"): a push-out limit
+that kept the source's contact pairs (``contact_slack``), a guard on the share of arm samples inside
+(``sink_share_guard``, superseded by ``sink_share_search``), keeping a pair of clapping hands together
+(``hand_pair``), a low-pass of the stage's whole change (``correction_sigma``), a final re-solve of the
+elbows' swivel (``final_swivel_sigma``) and soft IK (``soft_reach``).
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
 jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
@@ -108,11 +104,6 @@ class PlacementOptions:
     stride: int = 1  #: frames: contacts and push-outs are computed on every stride-th frame and interpolated
     arm_samples: int = 256  #: surface samples on the arms the push-out reads (meshret.retarget draws them)
     mirror: bool = False  #: a source hand sunk into its own body is placed as far outside the target's (not on it)
-    #: arm radii, or None (no limit): a wrist's push-out stops where one of the source's contact pairs
-    #: (hand-body sensors nearer than ``contact_reach`` arm radii on the source) would end up this much
-    #: farther apart than on the source (the Contact Error counts exactly that drift)
-    contact_slack: float | None = None
-    contact_reach: float = 2.0  #: arm radii: the source pairs the ``contact_slack`` limit reads
     #: frames: each frame takes the hand's strongest contact pull within this many frames before the
     #: low-pass (``sigma``), so a brief touch is reached, not averaged away (0: each frame's own)
     contact_hold: int = 0
@@ -126,13 +117,7 @@ class PlacementOptions:
     #: back towards Copy's, fully where the excess reaches this much (linearly up to it, low-passed): the
     #: stage never sinks an arm much further into the body than Copy does (needs ``q_copy`` and the grid)
     sink_guard: float | None = None
-    #: share in (0, 1], or None (off): as ``sink_guard``, reading the share of each side's arm samples
-    #: inside the body (what the penetration metric counts) instead of their mean depth: where the placed
-    #: arm has more of its samples inside than Copy's, it goes back towards Copy's, fully where the excess
-    #: reaches this share. The mean depth misses a thin arm laid shallowly along a body (4 % of its
-    #: samples 1 cm deep move the mean by 0.04 cm); the share does not (needs ``q_copy`` and the grid)
-    sink_share_guard: float | None = None
-    #: share in [0, 1), or None (off): after the passes (and the guards above), each side's placed arm goes
+    #: share in [0, 1), or None (off): after the passes (and the guard above), each side's placed arm goes
     #: back towards Copy's only as far as it must: the least of ``0, 1/n, …, 1`` of the way (``n`` =
     #: ``sink_steps``) at which the share of its arm samples inside the body exceeds Copy's by at most
     #: this (low-passed); a contact the arm reaches from outside is kept, one it reaches only through the
@@ -140,36 +125,7 @@ class PlacementOptions:
     #: ``q_copy`` and the grid)
     sink_share_search: float | None = None
     sink_steps: int = 4  #: the shares ``sink_share_search`` tries (``sink_steps`` + 1, 0 and 1 included)
-    #: arm radii, or None (off): where the source's two hands are nearer each other than this (their
-    #: nearest hand sensors; weight ``clamp(hand_pair − a, 0, 1)`` as step 1's, low-passed), the two wrists'
-    #: goals keep the source's wrist-to-wrist offset (scaled by the arm radii's ratio) and move by the mean
-    #: of their own displacements: a clap stays a clap while the push-out takes the arms out of a broad
-    #: chest, where each arm pushed on its own parts the hands; a hand holding a body contact (step 1's
-    #: α) is left to it (needs ``q_copy``)
-    hand_pair: float | None = None
-    #: what offset a pair of hands keeps: ``"source"`` the source's (scaled), ``"incoming"`` the one the
-    #: incoming pose (Copy's, or the network's) has at each pass: the two wrists only move together
-    hand_pair_offset: str = "incoming"
-    #: with ``hand_pair``: a hand holding a body contact gives way to it (the pair's weight is scaled by
-    #: ``1 − α`` of the stronger hand); False: a pair of hands together keeps together there too, and moves
-    #: by the mean of the two hands' goals, contacts included (hands clasped in front of a belly, each
-    #: with its own contacts on it, stay clasped where the target's belly sends each hand its own way)
-    hand_pair_spares_contacts: bool = True
-    #: frames, or None (off): last of all, the stage's change to the incoming rotations (output minus
-    #: incoming, in 6D, per joint) is low-passed over time with a Gaussian of this many frames and put
-    #: back on the incoming pose: the incoming motion's own detail is kept, what the per-frame solves and
-    #: searches add frame to frame (the jitter the stage adds) is smoothed
-    correction_sigma: float | None = None
-    #: with ``correction_sigma``: what the low-passed change is measured from: ``"incoming"`` the incoming
-    #: rotations (a network's residual on Copy passes through as it is), ``"copy"`` Copy's (``q_copy``): the
-    #: network's residual and the stage's change are low-passed together, so neither adds jitter Copy lacks
-    correction_base: str = "incoming"
-    #: with ``correction_sigma``: where a hand holds a source contact the low-pass is undone by this times
-    #: step 1's contact strength α, at most fully (each side's arm back towards the placed, unsmoothed pose;
-    #: :func:`arms_toward_copy` with the placed pose as the goal; 2: fully from α = ½): a brief, fast touch
-    #: keeps the place the contact step gave it, the arm away from contacts stays low-passed
-    correction_spares_contacts: float = 0.0
-    #: cosine, or None (off): last before ``correction_sigma``, the arms go back towards Copy's by the least
+    #: cosine, or None (off): last, the arms go back towards Copy's by the least
     #: shares of ``0, 1/n, …, 1`` of the way (``n`` = ``sink_steps``; both sides searched together) at which
     #: the frame's hand directions (hand → head, hand → hand, against the source's: what the
     #: hand-direction cosine compares) are at most this below Copy's (low-passed; needs ``q_copy``)
@@ -192,16 +148,6 @@ class PlacementOptions:
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
     swivel_sigma: float | None = None
-    #: frames, or None (off): last (before ``correction_sigma``), each arm re-solved with its wrist where
-    #: the stage put it and its elbow's swivel about the shoulder → wrist axis low-passed over this many
-    #: frames (:func:`smooth_swivel`)
-    final_swivel_sigma: float | None = None
-    #: share of the arm's length, or None (off): every solve eases the wrist goal in over this last share
-    #: of the reach (soft IK, :func:`two_bone`), so a near-straight arm's elbow does not snap
-    soft_reach: float | None = None
-    #: with ``soft_reach``: False eases only the turn back towards Copy's and the final swivel's solves,
-    #: not the passes' (whose push-out goals out of the body it would leave short)
-    soft_reach_passes: bool = True
     #: frames, or None (off): first of all, the incoming rotations' change from Copy's (``q − q_copy`` in 6D,
     #: a network's residual) is low-passed over time with a Gaussian of this many frames
     #: (:func:`smooth_correction` from Copy; joints the residual never moves stay Copy's exactly): the
@@ -220,19 +166,9 @@ class PlacementOptions:
     def __post_init__(self) -> None:
         from ..errors import ConfigError
 
-        if self.hand_pair_offset not in ("source", "incoming"):
-            raise ConfigError(f"placement.hand_pair_offset: expected 'source' or 'incoming', got "
-                              f"{self.hand_pair_offset!r}")
         if self.sink_share_search is not None and not 0.0 <= float(self.sink_share_search) < 1.0:
             raise ConfigError(f"placement.sink_share_search: expected a share in [0, 1) or null, got "
                               f"{self.sink_share_search!r}")
-        if self.correction_sigma is not None and not float(self.correction_sigma) >= 0.0:
-            raise ConfigError(f"placement.correction_sigma: expected frames >= 0 or null, got {self.correction_sigma!r}")
-        if not float(self.correction_spares_contacts) >= 0.0:
-            raise ConfigError(f"placement.correction_spares_contacts: expected a number >= 0, got "
-                              f"{self.correction_spares_contacts!r}")
-        if self.correction_base not in ("incoming", "copy"):
-            raise ConfigError(f"placement.correction_base: expected 'incoming' or 'copy', got {self.correction_base!r}")
         if not 0.0 <= float(self.direction_spares_contacts) <= 1.0:
             raise ConfigError(f"placement.direction_spares_contacts: expected true, false or a share in [0, 1], got "
                               f"{self.direction_spares_contacts!r}")
@@ -241,10 +177,7 @@ class PlacementOptions:
                               f"{self.direction_search!r}")
         if self.share_sigma is not None and not float(self.share_sigma) >= 0.0:
             raise ConfigError(f"placement.share_sigma: expected frames >= 0 or null, got {self.share_sigma!r}")
-        if self.soft_reach is not None and not 0.0 <= float(self.soft_reach) <= 0.5:
-            raise ConfigError(f"placement.soft_reach: expected a share of the arm's length in [0, 0.5] or null, "
-                              f"got {self.soft_reach!r}")
-        for key in ("straight_hint", "final_swivel_sigma", "residual_sigma"):
+        for key in ("straight_hint", "residual_sigma"):
             if getattr(self, key) is not None and not float(getattr(self, key)) >= 0.0:
                 raise ConfigError(f"placement.{key}: expected a number >= 0 or null, got {getattr(self, key)!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
@@ -260,16 +193,12 @@ def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, h, torch.linalg.cross(x, h, dim=-1)], -1)
 
 
-def two_bone(S, E, W, W_goal, E_hint, soft_reach: float | None = None):
+def two_bone(S, E, W, W_goal, E_hint):
     """New elbow and wrist positions for a wrist goal, the elbow turned towards a hint.
 
     Args:
         S, E, W: (..., 3) shoulder (upper-arm joint), elbow and wrist positions, cm.
         W_goal: (..., 3) where the wrist should go; E_hint: (..., 3) where the elbow would like to be.
-        soft_reach: share of the arm's length, or None: the goal's distance past ``(1 − soft_reach)`` of
-            the reach is eased in exponentially (soft IK: ``d0 + s (1 − exp(−(d − d0) / s))``), so the
-            elbow does not snap straight where the goal moves about at the end of the reach (near a
-            straight arm the elbow moves many times as far as the wrist).
 
     Returns:
         ``(E_new, W_new)`` (..., 3): bone lengths ``|E − S|`` and ``|W − E|`` kept; ``W_new`` is the goal,
@@ -280,10 +209,6 @@ def two_bone(S, E, W, W_goal, E_hint, soft_reach: float | None = None):
     dv = W_goal - S
     dist = dv.norm(dim=-1, keepdim=True)
     d = dist.clamp((a - b).abs() + 1e-3, a + b - 1e-3)
-    if soft_reach:  # soft IK: the last share of the reach approached exponentially (no elbow snap)
-        soft = float(soft_reach) * (a + b)
-        d0 = a + b - soft
-        d = torch.where(d > d0, d0 + soft * (1.0 - torch.exp(-(dist - d0) / soft)), d)
     u = F.normalize(dv, dim=-1)
     pole = E_hint - S
     v = pole - (pole * u).sum(-1, keepdim=True) * u
@@ -304,13 +229,12 @@ def _bone_rotation(x_old, x_new, h_old, h_new):
     return torch.where(ok[..., None, None], R_frame, R_swing)
 
 
-def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float | None = None):
+def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint):
     """Local rotations with both arms solved (see :func:`two_bone`).
 
     Args:
         R_local: (B, T, 22, 3, 3) local rotations; g_rot, g_pos: their global rotations and positions.
         wrist_goal, elbow_hint: (B, T, 2, 3) per side (left, right), cm.
-        soft_reach: :func:`two_bone`'s.
 
     Returns:
         (B, T, 22, 3, 3) local rotations; only the upper arms, forearms and hands change (the hands keep
@@ -320,7 +244,7 @@ def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float 
     for i, side in enumerate(SIDES):
         jS, jA, jF, jH = (JOINT_INDEX[f"{side}{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand"))
         S, E, W = g_pos[:, :, jA], g_pos[:, :, jF], g_pos[:, :, jH]
-        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i], soft_reach)
+        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i])
         h_old = torch.linalg.cross(E - S, W - E, dim=-1)
         h_new = torch.linalg.cross(E2 - S, W2 - E2, dim=-1)
         G_arm = _bone_rotation(E - S, E2 - S, h_old, h_new) @ g_rot[:, :, jA]
@@ -415,39 +339,6 @@ def interpolate_frames_cubic(y: torch.Tensor, idx: torch.Tensor, T: int) -> torc
     s2, s3 = s * s, s * s * s
     return ((2 * s3 - 3 * s2 + 1) * y[:, lo] + (s3 - 2 * s2 + s) * h * slope[:, lo]
             + (3 * s2 - 2 * s3) * y[:, hi] + (s3 - s2) * h * slope[:, hi])
-
-
-def hand_pair_goals(W, goal, beta, offset):
-    """Wrist goals that keep the two hands' offset where the source's hands are together.
-
-    Args:
-        W: (B, T, 2, 3) the wrists now (left, right), cm; goal: (B, T, 2, 3) their goals.
-        beta: (B, T) in [0, 1], how much the source's hands are together (:func:`hand_pair_strength`).
-        offset: (B, T, 3) the right wrist from the left one that the pair should keep, cm; None: the one
-            they have now (both wrists move by the mean displacement).
-
-    Returns:
-        (B, T, 2, 3) goals: with ``beta`` 1 both wrists move by the mean of their displacements, plus
-        half of what brings their offset to ``offset`` each (opposite ways); with 0 the goals as given.
-    """
-    move = goal - W
-    mean = move.mean(2)
-    fix = 0.0 if offset is None else 0.5 * (offset - (W[:, :, 1] - W[:, :, 0]))
-    paired = torch.stack([mean - fix, mean + fix], 2)
-    return W + move + beta[..., None, None] * (paired - move)
-
-
-def hand_pair_strength(posed_src, sides, radius_src, reach: float, valid_src=None) -> torch.Tensor:
-    """(B, T) how much the source's hands are together: ``clamp(reach − a, 0, 1)``, ``a`` the nearest
-    left-right hand sensor distance in source arm radii (``posed_src`` (B, T, S, 4, 3), ``sides`` the two
-    hands' sensor indices, ``radius_src`` (B,) cm)."""
-    left, right = posed_src[:, :, sides[0], 0], posed_src[:, :, sides[1], 0]
-    d = torch.cdist(left, right)  # (B, T, K, K)
-    if valid_src is not None:
-        ok = valid_src[:, sides[0], None] & valid_src[:, None, sides[1]]
-        d = torch.where(ok[:, None], d, torch.full_like(d, float("inf")))
-    a = d.flatten(2).amin(-1) / radius_src.reshape(-1, 1)
-    return (reach - a).clamp(0.0, 1.0)
 
 
 def hold_peaks(alpha: torch.Tensor, value: torch.Tensor, radius: int):
@@ -552,42 +443,6 @@ def contact_displacement(posed_src, posed_tgt, hands, body, radius_src, radius_t
                                                                                 contacts.weight[:, None] * disp)
     delta = num.reshape(B, T, 3) / contacts.weight_sum.clamp(min=1e-6)[..., None]
     return delta, contacts.alpha
-
-
-def push_limit(posed_src, posed_tgt, hands, body, radius_src, radius_tgt, push, slack: float, reach: float,
-               valid_src=None, valid_tgt=None, start=None):
-    """How much of a hand's push-out keeps the source's contacts: the largest ``s`` in [0, 1] such that
-    moving the hand by ``s · push`` leaves every source contact pair at most ``slack`` arm radii farther
-    apart than on the source (a pair already farther than that may not drift farther still).
-
-    Args:
-        posed_src, posed_tgt: (B, T, S, 4, 3) posed sensors on the source and on the target.
-        hands: (K,) hand sensor indices of one side; body: (L,) body sensor indices.
-        radius_src, radius_tgt: (B,) arm radii, cm.
-        push: (B, T, 3) the hand's push-out displacement, cm.
-        slack, reach: arm radii (see :class:`PlacementOptions` ``contact_slack``, ``contact_reach``).
-        valid_src, valid_tgt: (B, S) bool or None.
-        start: (B, T, 3) a displacement the hand already makes (the contact transfer's), cm, or None.
-
-    Returns:
-        (B, T) the share ``s`` of the push to apply (1 where no source pair is within ``reach``).
-    """
-    rs, rt = radius_src.reshape(-1, 1, 1, 1), radius_tgt.reshape(-1, 1, 1, 1)
-    a = torch.cdist(posed_src[:, :, hands, 0], posed_src[:, :, body, 0]) / rs  # (B, T, K, L)
-    pair = (a < reach) & (hands[:, None] != body[None, :])
-    for v in (valid_src, valid_tgt):
-        if v is not None:
-            pair = pair & (v[:, hands, None] & v[:, None, body])[:, None]
-    pk = posed_tgt[:, :, hands, 0] + (0.0 if start is None else start[:, :, None])
-    x = pk[:, :, :, None] - posed_tgt[:, :, None, body, 0]  # (B, T, K, L, 3) hand sensor from body sensor
-    d = push[:, :, None, None]  # (B, T, 1, 1, 3)
-    xx = (x * x).sum(-1)
-    r2 = torch.maximum(((a + slack) * rt) ** 2, xx)  # a pair already too far may keep its distance
-    xd, dd = (x * d).sum(-1), (d * d).sum(-1).clamp(min=1e-12)
-    # |x + s d|^2 = r^2: the positive root (r >= |x|, so it is >= 0)
-    s = (-xd + torch.sqrt((xd * xd - dd * (xx - r2)).clamp(min=1e-12))) / dd
-    s = torch.where(pair, s, torch.ones_like(s))
-    return s.flatten(2).amin(-1).clamp(0.0, 1.0) if s.shape[2] * s.shape[3] else push.new_ones(push.shape[:2])
 
 
 def push_displacement(arm_pts, arm_seg, arm_frac, body_pts, body_nrm, radius_tgt, margin: float, reach: float):
@@ -748,7 +603,7 @@ def arms_toward_copy_continuous(q, q_copy, share, long_way_deg: float | None = L
 
 
 def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | None = None,
-                               straight_hint_cm: float | None = None, soft_reach: float | None = None):
+                               straight_hint_cm: float | None = None):
     """:func:`arms_toward_copy_continuous`, then each arm re-solved (:func:`solve_arms`) so that its wrist
     lies ``share`` of the straight line from ``q``'s wrist to ``q_copy``'s, both taken from the shoulder
     (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on ``q``'s trunk,
@@ -764,8 +619,7 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     low-passed). ``straight_hint_cm``: where the path's elbow lies within
     this many cm of the shoulder → wrist-goal axis (a straight arm, whose bend towards a nearer goal the
     hint's short across part points anywhere: an elbow 12–16 cm off for one frame of a wave), ``q``'s
-    own elbow's across part is added to the hint, by ``1 − across / straight_hint_cm``. ``soft_reach``:
-    :func:`two_bone`'s.
+    own elbow's across part is added to the hint, by ``1 − across / straight_hint_cm``.
     (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
     start = arms_toward_copy_continuous(q, q_copy, share, long_way_deg=None)  # the bones' twist unbroken
     g_rot, g_pos = root_free_pose(start, offsets)
@@ -788,7 +642,7 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     if swivel_sigma:
         fade = (share / SWIVEL_FADE_SHARE).clamp(0.0, 1.0)[..., None]  # (B, T, 2, 1)
         hints = torch.lerp(hints, smooth_swivel_angle(g_pos, goals, hints, float(swivel_sigma)), fade)
-    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints, soft_reach)
+    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints)
     return matrix_to_6d(R)
 
 
@@ -919,23 +773,10 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
     if opts.contact and opts.contact_passes > 0:
         src_contacts = [source_contacts(posed_src_s, k.to(q.device), body.to(q.device), src["arm_radius"], opts.reach,
                                         src["sensor_valid"], tgt["sensor_valid"]) for k in sides]
-    pair = None  # (beta (B, T), the wrist offset to keep (B, T, 3)) where the source's hands are together
-    if opts.hand_pair is not None and q_copy is not None:
-        beta = hand_pair_strength(posed_src_s, [k.to(q.device) for k in sides], src["arm_radius"], opts.hand_pair,
-                                  src["sensor_valid"])
-        beta = gaussian_smooth(interpolate_frames(beta, idx, T) if strided else beta, opts.sigma)
-        offset = None  # "incoming": the wrists keep the offset they have at each pass
-        if opts.hand_pair_offset == "source":  # the source's wrists (Copy's local rotations; root-free offset)
-            _, p_src = forward_kinematics(rotation_6d_to_matrix(q_copy), torch.zeros_like(root),
-                                          src["offsets"][:, None], CANONICAL_PARENTS)
-            w_src = p_src[:, :, [JOINT_INDEX[f"{s}Hand"] for s in SIDES]]
-            offset = (w_src[:, :, 1] - w_src[:, :, 0]) * (tgt["arm_radius"] / src["arm_radius"]).reshape(-1, 1, 1)
-        pair = (beta, offset, bool(opts.hand_pair_spares_contacts))
     if opts.copy_near_contacts and q_copy is not None and src_contacts is not None:
         near = torch.stack([c.alpha for c in src_contacts], 2)  # (B, T', 2) the source hands' contact strength
         near = gaussian_smooth(interpolate_frames(near, idx, T) if strided else near, opts.sigma)
         R = rotation_6d_to_matrix(arms_toward_copy(q, q_copy, float(opts.copy_near_contacts) * near))
-    pass_soft = opts.soft_reach if opts.soft_reach_passes else None
     for n_pass in range(max(1, int(opts.passes))):
         g_rot, g_pos = (torch.cat(x, 1) for x in zip(*map_frame_ranges(
             lambda a, b, R=R: forward_kinematics(R[:, a:b], root[:, a:b], offs, CANONICAL_PARENTS), T)))
@@ -946,7 +787,6 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if n_pass == 0:
             alpha = torch.zeros(B, T, 2, dtype=R.dtype)
         contact = torch.zeros(B, T, 2, 3, dtype=R.dtype)
-        posed_tgt = contact_s = None  # the target's sensors on the strided frames, the contact displacement there
         if opts.contact and n_pass < opts.contact_passes:
             posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"], CANONICAL_PARENTS,
                                      global_transforms=fk_s)
@@ -962,7 +802,6 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             if strided:
                 contact, alpha = interpolate_frames(contact, idx, T), interpolate_frames(alpha, idx, T)
             alpha, contact = hold_peaks(alpha, contact, opts.contact_hold)
-            contact_s = contact[:, idx] if strided else contact  # where the push-out starts from (contact_slack)
             wrist = wrist + contact
         if seg is not None:
             if sdf is not None:  # one clip's target: frame by frame, the frames split over threads
@@ -984,16 +823,6 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             r = opts.max_push * tgt["arm_radius"].reshape(-1, 1, 1, 1)
             e_push = e_push * (r / e_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
             w_push = w_push * (r / w_push.norm(dim=-1, keepdim=True).clamp(min=1e-6)).clamp(max=1.0)
-            if opts.contact_slack is not None:  # the wrist's push stops before it loosens a source contact
-                if posed_tgt is None:
-                    posed_tgt = pose_sensors(tgt["sensors"], tgt["sensor_weights"], R_s, root_s, tgt["offsets"],
-                                             CANONICAL_PARENTS, frames=False, global_transforms=fk_s)
-                share = torch.stack([push_limit(posed_src_s, posed_tgt, k.to(q.device), body.to(q.device),
-                                                src["arm_radius"], tgt["arm_radius"], w_push[:, :, i],
-                                                opts.contact_slack, opts.contact_reach, src["sensor_valid"],
-                                                tgt["sensor_valid"], None if contact_s is None else contact_s[:, :, i])
-                                     for i, k in enumerate(sides)], 2)
-                w_push = w_push * share[..., None]
             if strided:
                 e_push, w_push = interpolate_frames(e_push, idx, T), interpolate_frames(w_push, idx, T)
             elbow = elbow + e_push
@@ -1004,23 +833,20 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             alpha = gaussian_smooth(alpha, opts.sigma)
         moves = (wrist, elbow, contact, alpha[..., None])
         # the goals over the whole clip (the swivel's low-pass reads neighbouring frames), the solve by ranges
-        goal, hint = _pass_targets(g_pos, *moves, pair=pair)
+        goal, hint = _pass_targets(g_pos, *moves)
         if opts.swivel_sigma:
             hint = smooth_swivel(g_pos, goal, hint, float(opts.swivel_sigma))
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos, goal=goal, hint=hint: solve_arms(
-            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b], pass_soft), T), 1)
-    guards = [(limit, by_share) for limit, by_share in ((opts.sink_guard, False), (opts.sink_share_guard, True))
-              if limit is not None]
+            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b]), T), 1)
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
-    if q_copy is not None and seg is not None and rest is not None and (guards or opts.sink_share_search is not None):
+    guard = opts.sink_guard is not None
+    if q_copy is not None and seg is not None and rest is not None and (guard or opts.sink_share_search is not None):
         geo = (tgt, rows, weights, n_arm, sdf, rest)
         copy_depth = arm_sample_depths(on(rotation_6d_to_matrix(q_copy)), on(root), *geo)  # read by both steps
-        if guards:
+        if guard:
             depth = arm_sample_depths(on(R), on(root), *geo)
-            # (B, T', 2): the stronger of the guards set, per side and frame
-            share = torch.stack([excess_share(depth, copy_depth, seg, limit, by_share)
-                                 for limit, by_share in guards]).amax(0)
-            share = share_over_clip(share, idx, T, opts)
+            # (B, T', 2) per side and frame
+            share = share_over_clip(excess_share(depth, copy_depth, seg, float(opts.sink_guard)), idx, T, opts)
             R = rotation_6d_to_matrix(arms_toward_copy(matrix_to_6d(R), q_copy, share))
         if opts.sink_share_search is not None:
             share = sink_search_share(on(matrix_to_6d(R)), on(q_copy), on(root), tgt, rows, weights, n_arm, seg,
@@ -1036,23 +862,11 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
         if opts.position_blend:
             R = rotation_6d_to_matrix(arms_toward_copy_positions(matrix_to_6d(R), q_copy, share, tgt["offsets"],
-                                                                 opts.swivel_sigma, opts.straight_hint,
-                                                                 opts.soft_reach))
+                                                                 opts.swivel_sigma, opts.straight_hint))
         else:
             blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
             R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))
-    if opts.final_swivel_sigma:  # the elbows' swivel low-passed, the wrists where the stage put them
-        g_rot, g_pos = root_free_pose(matrix_to_6d(R), tgt["offsets"])
-        wrists = torch.stack([g_pos[:, :, JOINT_INDEX[f"{side}Hand"]] for side in SIDES], 2)
-        elbows = torch.stack([g_pos[:, :, JOINT_INDEX[f"{side}ForeArm"]] for side in SIDES], 2)
-        R = solve_arms(R, g_rot, g_pos, wrists, smooth_swivel(g_pos, wrists, elbows, float(opts.final_swivel_sigma)),
-                       opts.soft_reach)
-    placed = matrix_to_6d(R)
-    base = q_copy if opts.correction_base == "copy" and q_copy is not None else q
-    out = smooth_correction(base, placed, opts.correction_sigma)
-    if opts.correction_sigma and opts.correction_spares_contacts:  # a hand on a contact: the placed arm
-        out = arms_toward_copy(out, placed, (float(opts.correction_spares_contacts) * alpha).clamp(0.0, 1.0))
-    return out
+    return matrix_to_6d(R)
 
 
 def root_free_pose(q, offsets):
@@ -1173,11 +987,10 @@ def sink_search_share(q, q_copy, root, tgt: dict, rows, weights, n_arm: int, seg
     return share
 
 
-def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
+def _pass_targets(g_pos, wrist, elbow, contact, alpha):
     """One pass's wrist goals and elbow hints (:func:`place_arms`): (B, t, 22, 3) global positions, (B, t, 2, 3)
     smoothed displacements and (B, t, 2, 1) contact strengths -> ``(goal, hint)`` (B, t, 2, 3) cm for
-    :func:`solve_arms`; ``pair``: ``(beta (B, t), offset (B, t, 3), spares_contacts)`` for
-    :func:`hand_pair_goals`, or None."""
+    :func:`solve_arms`."""
     S = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Arm"]] for s in SIDES], 2)
     W = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}Hand"]] for s in SIDES], 2)
     E = torch.stack([g_pos[:, :, JOINT_INDEX[f"{s}ForeArm"]] for s in SIDES], 2)
@@ -1187,9 +1000,6 @@ def _pass_targets(g_pos, wrist, elbow, contact, alpha, pair=None):
     E1 = S + (turn @ (E - S)[..., None])[..., 0]
     W1 = S + (turn @ (W - S)[..., None])[..., 0]
     goal = W1 + (1.0 - alpha) * (wrist - contact) + alpha * (W + wrist - W1)
-    if pair is not None:  # where it spares contacts, a hand holding one keeps its own goal
-        beta, offset, spares_contacts = pair
-        goal = hand_pair_goals(W, goal, beta * (1.0 - alpha.amax(2)[..., 0]) if spares_contacts else beta, offset)
     return goal, E1
 
 

@@ -39,29 +39,6 @@ def test_two_bone_stops_at_the_reach_on_the_goal_line():
     assert float(W2[0, :2].abs().max()) < 1e-3
 
 
-def test_soft_reach_eases_the_last_share_of_the_reach_and_leaves_nearer_goals_alone():
-    """Soft IK (arm 30 + 25 cm, soft share 0.1: the last 5.5 cm eased): goals nearer than 49.5 cm are
-    reached exactly; farther ones stop at ``49.5 + 5.5 (1 − exp(−(d − 49.5) / 5.5))``, short of the
-    reach, increasing with the goal's distance, continuous at 49.5; the elbow's bend changes less per
-    centimetre of the goal there than the hard solve's does."""
-    S, E, W = torch.zeros(1, 3), torch.tensor([[30.0, 0, 0]]), torch.tensor([[30.0, -25.0, 0]])
-    dist = torch.linspace(40.0, 70.0, 301)
-    goal = torch.zeros(301, 3)
-    goal[:, 2] = dist
-    hint = torch.tensor([[0.0, -1.0, 20.0]]).expand(301, 3)
-    E_soft, W_soft = two_bone(S.expand(301, 3), E.expand(301, 3), W.expand(301, 3), goal, hint, soft_reach=0.1)
-    E_hard, W_hard = two_bone(S.expand(301, 3), E.expand(301, 3), W.expand(301, 3), goal, hint)
-    reached = W_soft[:, 2]
-    expect = torch.where(dist > 49.5, 49.5 + 5.5 * (1 - torch.exp(-(dist - 49.5) / 5.5)), dist)
-    assert torch.allclose(reached, expect.clamp(max=55.0 - 1e-3), atol=1e-3)
-    assert torch.allclose(W_soft[dist <= 49.5], W_hard[dist <= 49.5], atol=1e-4)
-    assert bool((reached[1:] >= reached[:-1] - 1e-5).all()) and float(reached.max()) < 55.0
-    assert torch.allclose((E_soft - S).norm(dim=-1), torch.full((301,), 30.0), atol=1e-3)
-    near_end = (dist > 52.0) & (dist < 55.0)  # where the hard solve straightens the arm
-    step = lambda e: (e[1:] - e[:-1]).norm(dim=-1)[near_end[1:]].max()  # noqa: E731  cm of elbow per 0.1 cm
-    assert float(step(E_soft)) < 0.5 * float(step(E_hard))
-
-
 def test_solve_arms_puts_the_wrists_on_their_goals_and_keeps_the_rest():
     from meshret.procedural.bodies import make_character
 
@@ -468,7 +445,6 @@ def test_a_strided_placement_is_close_to_the_every_frame_one(tiny_library):
     assert gap.mean() < 0.05 * moved and gap.max() < 0.25 * moved, (gap.mean(), gap.max(), moved)
 
 
-
 def test_the_source_posed_on_the_strided_frames_alone_gives_the_same_placement(tiny_library):
     """place_arms reads the source on every stride-th frame only: handing it just those frames gives
     the same rotations as handing it the whole clip; any other frame count is refused."""
@@ -527,35 +503,6 @@ def _pair(hand, body, src_hand, src_body):
         p[0, 0, 0, 0], p[0, 0, 1, 0] = torch.tensor(h), torch.tensor(b)
         return p
     return posed(src_hand, src_body), posed(hand, body)
-
-
-def test_push_limit_stops_the_hand_where_a_source_contact_would_loosen_by_the_slack():
-    from meshret.nets.arm_placement import push_limit
-
-    # source: hand sensor 1 cm from the body sensor, arm radius 2 (a = 0.5); target arm radius 4, so the
-    # pair may be at most (0.5 + 0.25) * 4 = 3 cm apart; it starts 1 cm apart, the push is 10 cm away
-    src, tgt = _pair([0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0])
-    hands, body = torch.tensor([0]), torch.tensor([1])
-    push = torch.tensor([[[0.0, 10.0, 0.0]]])
-    r_src, r_tgt = torch.tensor([2.0]), torch.tensor([4.0])
-    s = push_limit(src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0)
-    assert float(s) == pytest.approx(0.2, abs=1e-5)  # 1 + 0.2 * 10 = 3 cm
-    # sideways: |(x, 1)| = 3 -> x = sqrt(8)
-    side = torch.tensor([[[10.0, 0.0, 0.0]]])
-    assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, side, 0.25, 2.0)) == pytest.approx(
-        8 ** 0.5 / 10, abs=1e-5)
-    # towards the body sensor the pair only gets closer: the whole push
-    assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, -push * 0.1, 0.25, 2.0)) == 1.0
-    # a pair the source does not hold (a = 2.5 radii >= reach 2) does not limit the push
-    far_src, _ = _pair([0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 5.0, 0.0], [0.0, 0.0, 0.0])
-    assert float(push_limit(far_src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0)) == 1.0
-    # a pair already farther apart than allowed may not drift farther, and may come back
-    _, loose = _pair([0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-    assert float(push_limit(src, loose, hands, body, r_src, r_tgt, push, 0.25, 2.0)) == pytest.approx(0.0, abs=1e-6)
-    assert float(push_limit(src, loose, hands, body, r_src, r_tgt, -push * 0.1, 0.25, 2.0)) == 1.0
-    # the contact transfer's displacement is where the push starts from
-    start = torch.tensor([[[0.0, 1.0, 0.0]]])  # now 2 cm apart: 1 cm left
-    assert float(push_limit(src, tgt, hands, body, r_src, r_tgt, push, 0.25, 2.0, start=start)) == pytest.approx(0.1, abs=1e-5)
 
 
 def _brief_touch(tiny_library):
@@ -728,41 +675,17 @@ def _sunk_arm_scene():
     return src, tgt, target, q_sunk, q_copy, root, posed, smp
 
 
-def test_soft_reach_passes_false_leaves_the_passes_solves_hard():
-    """The sunk, straight left arm pushed out of an obese torso (no contacts, no turn, no final re-solve):
-    ``soft_reach`` eases the pass's solve (the arm differs from the hard solve's); with
-    ``soft_reach_passes: false`` only the turn and the final re-solve would ease, so here the output is the
-    hard solve's exactly; the right arm, not pushed, is the same in all three."""
-    from meshret.body_sdf import body_sdf
-    from meshret.sensors import as_layout
-
-    src, tgt, target, q_sunk, q_copy, root, posed, smp = _sunk_arm_scene()
-    args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
-    common = dict(contact=False, passes=1, stride=1, max_push=0.5)
-    run = lambda **o: rotation_6d_to_matrix(place_arms(q_sunk, root, src, tgt, posed, *args,  # noqa: E731
-                                                       PlacementOptions(**common, **o), sdf=body_sdf(target)))
-    hard, soft, off = run(), run(soft_reach=0.3), run(soft_reach=0.3, soft_reach_passes=False)
-    left = [JOINT_INDEX[f"Left{n}"] for n in ("Arm", "ForeArm")]
-    right = [JOINT_INDEX[f"Right{n}"] for n in ("Arm", "ForeArm", "Hand")]
-    assert not torch.allclose(hard[:, :, left], rotation_6d_to_matrix(q_sunk)[:, :, left], atol=1e-3)  # pushed
-    assert not torch.allclose(soft[:, :, left], hard[:, :, left], atol=1e-3)
-    assert torch.equal(off, hard)
-    assert torch.allclose(soft[:, :, right], hard[:, :, right], atol=1e-6)
-
-
-@pytest.mark.parametrize("guard", [{"sink_guard": 0.1}, {"sink_share_guard": 0.05}])
-def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other(guard):
+def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_other():
     """An incoming left arm swung into the torso, Copy's arms out (the T-pose), the stage's own moves
-    off (no contacts, a vanishing push-out): with ``sink_guard`` (mean depth) or ``sink_share_guard``
-    (share of samples inside) the left arm is Copy's again and the right arm is the incoming one; without
-    it the left arm stays in the body."""
+    off (no contacts, a vanishing push-out): with ``sink_guard`` (mean depth) the left arm is Copy's again
+    and the right arm is the incoming one; without it the left arm stays in the body."""
     from meshret.body_sdf import body_sdf
     from meshret.sensors import as_layout
 
     src, tgt, target, q_sunk, q_copy, root, posed, smp = _sunk_arm_scene()
     args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
     still = dict(contact=False, passes=1, max_push=1e-9, stride=1)
-    guarded = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still, **guard),
+    guarded = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still, sink_guard=0.1),
                          sdf=body_sdf(target), q_copy=q_copy)
     plain = place_arms(q_sunk, root, src, tgt, posed, *args, PlacementOptions(**still), sdf=body_sdf(target),
                        q_copy=q_copy)
@@ -774,35 +697,11 @@ def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_o
     assert torch.allclose(R_p, rotation_6d_to_matrix(q_sunk), atol=1e-4)  # nothing else moved the sunk arm
 
 
-def test_hand_pair_goals_keep_the_offset_and_move_by_the_mean():
-    """With beta 1 the wrists end ``offset`` apart, their midpoint moved by the mean displacement; 0: as given."""
-    from meshret.nets.arm_placement import hand_pair_goals
-
-    g = torch.Generator().manual_seed(3)
-    W = torch.randn(2, 5, 2, 3, generator=g) * 20
-    goal = W + torch.randn(2, 5, 2, 3, generator=g) * 5
-    offset = torch.randn(2, 5, 3, generator=g) * 3
-    beta = torch.tensor([[1.0] * 5, [0.0] * 5])
-    out = hand_pair_goals(W, goal, beta, offset)
-    assert torch.allclose(out[0, :, 1] - out[0, :, 0], offset[0], atol=1e-5)
-    assert torch.allclose(out[0].mean(1) - W[0].mean(1), (goal[0] - W[0]).mean(1), atol=1e-5)
-    assert torch.allclose(out[1], goal[1])
-    kept = hand_pair_goals(W, goal, beta, None)  # the offset they have now
-    assert torch.allclose(kept[0, :, 1] - kept[0, :, 0], W[0, :, 1] - W[0, :, 0], atol=1e-5)
-    half = hand_pair_goals(W, goal, torch.full((2, 5), 0.5), offset)
-    assert torch.allclose(half, 0.5 * (hand_pair_goals(W, goal, torch.ones(2, 5), offset) + goal), atol=1e-5)
-
-
 @pytest.mark.parametrize("bad, message", [({"sink_share_search": 1.5}, "sink_share_search: expected a share"),
                                           ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
                                           ({"sink_steps": 0}, "sink_steps: expected a whole number"),
-                                          ({"correction_sigma": -1.0}, "correction_sigma: expected frames"),
-                                          ({"correction_base": "network"}, "correction_base: expected"),
-                                          ({"correction_spares_contacts": -1}, "correction_spares_contacts: "),
-                                          ({"soft_reach": 0.8}, "soft_reach: expected a share"),
                                           ({"straight_hint": -1.0}, "straight_hint: expected"),
                                           ({"residual_sigma": -1.0}, "residual_sigma: expected"),
-                                          ({"final_swivel_sigma": -2}, "final_swivel_sigma: expected"),
                                           ({"direction_search": -0.1}, "direction_search: expected a cosine"),
                                           ({"direction_spares_contacts": 1.5}, "direction_spares_contacts: expected")])
 def test_sink_search_options_name_the_bad_key(bad, message):
@@ -810,69 +709,6 @@ def test_sink_search_options_name_the_bad_key(bad, message):
 
     with pytest.raises(ConfigError, match=message):
         PlacementOptions(**bad)
-
-
-def test_hand_pair_offset_must_be_source_or_incoming():
-    from meshret.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="hand_pair_offset: expected 'source' or 'incoming', got 'copy'"):
-        PlacementOptions(hand_pair=3.0, hand_pair_offset="copy")
-
-
-def test_hand_pair_strength_reads_the_nearest_left_right_sensors_in_arm_radii():
-    from meshret.nets.arm_placement import hand_pair_strength
-
-    posed = torch.zeros(1, 3, 4, 4, 3)
-    posed[0, :, 2:, 0, 0] = torch.tensor([[1.0], [2.5], [10.0]])  # the right hand's sensors 1, 2.5, 10 cm off
-    posed[0, 1, 3, 0, 0] = 2.0  # one of them nearer on frame 1
-    beta = hand_pair_strength(posed, [torch.tensor([0, 1]), torch.tensor([2, 3])], torch.tensor([1.0]), 3.0)
-    assert torch.allclose(beta, torch.tensor([[1.0, 1.0, 0.0]]))  # a = 1, 2, 10 radii -> clamp(3 - a, 0, 1)
-    beta = hand_pair_strength(posed, [torch.tensor([0, 1]), torch.tensor([2, 3])], torch.tensor([1.0]), 3.5)
-    assert torch.allclose(beta, torch.tensor([[1.0, 1.0, 0.0]]))
-    valid = torch.tensor([[True, True, True, False]])
-    beta = hand_pair_strength(posed, [torch.tensor([0, 1]), torch.tensor([2, 3])], torch.tensor([2.0]), 2.0, valid)
-    assert torch.allclose(beta, torch.tensor([[1.0, 0.75, 0.0]]))  # 0.5, 1.25, 5 radii
-
-
-def test_hand_pair_keeps_a_clap_together_where_the_push_out_would_part_it():
-    """Copy's hands together in front of the belly of a broader body, its forearms sunk into it: the
-    push-out alone moves each arm its own way and parts the hands (8.6 -> 35-40 cm); with ``hand_pair``
-    they keep their offset and move out together."""
-    from meshret.bank import CharacterBank
-    from meshret.body_sdf import body_sdf
-    from meshret.procedural.bodies import make_character
-    from meshret.sensors import as_layout, pose_sensors
-    from meshret.sensors.samples import stack_samples
-
-    torch.set_num_threads(1)
-    source, target = make_character("average", seed=0), make_character("obese", seed=1)
-    bank = CharacterBank.from_characters([source, target], "paper")
-    src, tgt = bank.select(torch.tensor([0])), bank.select(torch.tensor([1]))
-    root = source.rest_joints[0].expand(1, 1, 3).clone()
-    R0 = torch.eye(3).repeat(1, 1, 22, 1, 1)
-    g_rot, g_pos = forward_kinematics(R0, root, src["offsets"][:, None], CANONICAL_PARENTS)
-    # the source's wrists 4 cm apart in front of its belly, elbows out beside it
-    R = solve_arms(R0, g_rot, g_pos, torch.tensor([[[[2.0, 112.0, 14.0], [-2.0, 112.0, 14.0]]]]),
-                   torch.tensor([[[[24.0, 118.0, -4.0], [-24.0, 118.0, -4.0]]]]))
-    q = matrix_to_6d(R)
-    posed = pose_sensors(src["sensors"], src["sensor_weights"], R, root, src["offsets"], CANONICAL_PARENTS)
-    smp = stack_samples([target], n_arm=128, n_body=64, seed=0)
-    args = (as_layout("paper"), (smp.rows, smp.weights, smp.n_arm))
-    common = dict(contact=False, passes=2, max_push=1.0, stride=1, sigma=0.0)
-
-    def wrists(q_out):
-        _, p = forward_kinematics(rotation_6d_to_matrix(q_out), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
-        return p[:, :, JOINT_INDEX["LeftHand"]], p[:, :, JOINT_INDEX["RightHand"]]
-
-    apart = place_arms(q, root, src, tgt, posed, *args, PlacementOptions(**common), sdf=body_sdf(target), q_copy=q)
-    paired = place_arms(q, root, src, tgt, posed, *args,
-                        PlacementOptions(**common, hand_pair=3.0, hand_pair_offset="incoming"),
-                        sdf=body_sdf(target), q_copy=q)
-    (l0, r0), (la, ra), (lp, rp) = wrists(q), wrists(apart), wrists(paired)
-    gap0, gap_a, gap_p = (float((r - l).norm(dim=-1).mean()) for l, r in ((l0, r0), (la, ra), (lp, rp)))
-    assert gap_a > gap0 + 15.0, (gap0, gap_a)  # the push-out alone parts the hands
-    assert abs(gap_p - gap0) < 1.0, (gap0, gap_p)
-    assert float(((lp + rp) / 2 - (l0 + r0) / 2).norm()) > 1.0  # and the pair did move out of the belly
 
 
 def _sink_geometry(target):
@@ -974,8 +810,6 @@ def test_smooth_correction_low_passes_the_change_and_keeps_the_incoming_motion()
     assert roughness(res) < 0.2 * roughness(q_out), (roughness(res), roughness(q_out))
     # the steady part of the correction stays: the mean change over the clip is kept
     assert torch.allclose((res - q_in)[0, 5:-5, arm].mean(0), (q_out - q_in)[0, 5:-5, arm].mean(0), atol=0.04)
-
-
 
 
 def test_direction_search_goes_back_towards_copy_only_as_far_as_the_hand_directions_ask():
@@ -1132,30 +966,6 @@ def test_swivel_sigma_must_be_frames(bad):
         PlacementOptions(**bad)
 
 
-def test_hand_pair_spares_contacts_or_keeps_the_pair_over_them():
-    """Two wrists 4 cm apart, the left holding a body contact (alpha 1) whose goal is 10 cm away: a pair that
-    spares contacts leaves each hand its own goal (the left to its contact, the pair's weight 1 − α = 0);
-    one that does not keeps the wrists' offset and moves both by the mean of their goals."""
-    from meshret.nets.arm_placement import _pass_targets
-
-    g_pos = torch.zeros(1, 1, 22, 3)
-    for name, x in (("LeftArm", 15.0), ("LeftForeArm", 40.0), ("LeftHand", 62.0)):
-        g_pos[0, 0, JOINT_INDEX[name]] = torch.tensor([x, 140.0, 0.0])
-    for name, x in (("RightArm", -15.0), ("RightForeArm", 10.0), ("RightHand", 58.0)):
-        g_pos[0, 0, JOINT_INDEX[name]] = torch.tensor([x, 140.0, 0.0])
-    zero = torch.zeros(1, 1, 2, 3)
-    contact = torch.tensor([[[[0.0, -10.0, 0.0], [0.0, 0.0, 0.0]]]])  # the left hand's contact pulls it down
-    alpha = torch.tensor([[[[1.0], [0.0]]]])
-    beta = torch.ones(1, 1)
-    spared, _ = _pass_targets(g_pos, contact, zero, contact, alpha, pair=(beta, None, True))
-    kept, _ = _pass_targets(g_pos, contact, zero, contact, alpha, pair=(beta, None, False))
-    W = torch.tensor([[62.0, 140.0, 0.0], [58.0, 140.0, 0.0]])
-    assert torch.allclose(spared[0, 0], W + torch.tensor([[0.0, -10.0, 0.0], [0.0, 0.0, 0.0]]), atol=1e-4)
-    assert torch.allclose(kept[0, 0, 1] - kept[0, 0, 0], W[1] - W[0], atol=1e-4)  # the offset kept
-    assert torch.allclose(kept[0, 0], W + torch.tensor([0.0, -5.0, 0.0]), atol=1e-4)  # both by the mean
-
-
-
 def test_continuous_blend_turns_half_way_past_180_degrees_without_a_swap():
     """Each arm joint of q_copy is q's turned about a fixed axis by an angle that sweeps 160° -> 200° over
     the clip (the same rotation as -160° past the middle). Half-way the continuous blend is q's turned by
@@ -1301,7 +1111,6 @@ def test_share_sigma_holds_a_brief_peak_and_turns_a_step_slower():
         PlacementOptions(share_sigma=-1.0)
 
 
-
 def test_smooth_swivel_angle_swings_a_swapped_elbow_round_at_its_full_offset():
     """A hint 10 cm off the shoulder → goal axis whose direction jumps by 170° about it at frame 20: the
     angle low-pass turns it round over a few frames at 10 cm from the axis on every frame (no step over
@@ -1349,98 +1158,3 @@ def test_continuous_blend_without_the_long_way_limit_goes_on_round():
         want = R[0, -1, arm] @ roma.rotvec_to_rotmat(torch.deg2rad(torch.tensor(deg)) * axis)
         assert torch.allclose(last, want, atol=1e-4)
 
-
-def test_correction_from_copy_low_passes_the_incoming_residual_too():
-    """``correction_base: copy``: a network's frame-to-frame noisy residual on Copy's arm (a raised left
-    arm, far from the body: the stage itself changes nothing) is low-passed with the stage's change, its
-    steady part kept; measured from the incoming pose (the default) the residual passes through as it is."""
-    import roma
-    from meshret.sensors import as_layout
-
-    T = 40
-    src, tgt, root, posed, R_copy = _t_pose_scene(T)  # the T-pose: no contacts, nothing inside
-    arm = JOINT_INDEX["LeftArm"]
-    steady = torch.tensor([0.3, 0.0, 0.0])
-    noise = 0.1 * torch.randn(T, 3, generator=torch.Generator().manual_seed(3))
-    R_in = R_copy.clone()
-    R_in[0, :, arm] = roma.rotvec_to_rotmat(steady + noise)
-    q_in, q_copy = matrix_to_6d(R_in), matrix_to_6d(R_copy)
-
-    def placed(base):
-        opts = PlacementOptions(correction_sigma=3.0, correction_base=base)
-        return place_arms(q_in, root, src, tgt, posed, as_layout("paper"), None, opts, q_copy=q_copy)
-
-    def roughness(q):
-        d = q[0, :, arm]
-        return float((d[2:] - 2 * d[1:-1] + d[:-2]).norm(dim=-1).mean())
-
-    incoming, from_copy = placed("incoming"), placed("copy")
-    assert torch.allclose(incoming, q_in, atol=1e-4)  # the stage moved nothing: the residual as it came
-    assert roughness(from_copy) < 0.25 * roughness(q_in), (roughness(from_copy), roughness(q_in))
-    turned = roma.rotmat_to_rotvec(rotation_6d_to_matrix(from_copy[0, 5:-5, arm])).mean(0)
-    assert torch.allclose(turned, steady + noise[5:-5].mean(0), atol=0.03), turned
-    others = [j for j in range(22) if j != arm]
-    assert torch.allclose(from_copy[:, :, others], q_copy[:, :, others], atol=1e-5)
-
-
-
-def test_correction_spares_a_brief_touch_the_low_pass_would_blur(tiny_library):
-    """The brief hand-on-chest touch (held over 6 frames): the stage's change low-passed from Copy over 4
-    frames loosens the contact; with ``correction_spares_contacts`` the arm holding it keeps the placed
-    pose (contact error within 2x the unsmoothed placement's, a tenth of the low-passed one's)."""
-    from meshret.evaluate import pose
-    from meshret.metrics import contact_error
-    from meshret.retarget import Retargeter
-
-    source, target, brief, geometry = _brief_touch(tiny_library)
-    hands, body = geometry.hand_sensors, geometry.body_sensors
-    copy = Retargeter.copy()
-    opts = {"push": False, "stride": 1, "contact_hold": 6}
-    smooth = {**opts, "correction_sigma": 4.0, "correction_base": "copy"}
-    out = {"placed": copy.retarget(brief, source, target, place_arms=opts),
-           "smoothed": copy.retarget(brief, source, target, place_arms=smooth),
-           "spared": copy.retarget(brief, source, target, place_arms={**smooth, "correction_spares_contacts": 1.0})}
-    src_posed = pose(source, brief, geometry, 1000)
-    errors = {name: float(contact_error(src_posed.sensors, p.sensors, hands, body, src_posed.valid, p.valid,
-                                        float(source.arm_radius), float(target.arm_radius))[0])
-              for name, p in ((n, pose(target, m, geometry, 1000)) for n, m in out.items())}
-    assert errors["smoothed"] > 10.0 * errors["spared"], errors
-    assert errors["spared"] < 2.0 * errors["placed"], errors
-
-
-
-def test_final_swivel_keeps_the_wrists_and_steadies_a_wobbling_elbow():
-    """``final_swivel_sigma``: a bent left arm held out sideways whose elbow wobbles about the shoulder →
-    wrist axis from frame to frame (the wrist still): the wrists stay where they were (within 0.01 cm),
-    the elbow's frame-to-frame second difference drops below half of the incoming one."""
-    import roma
-    from meshret.procedural.bodies import make_character
-    from meshret.sensors import as_layout, pose_sensors
-
-    a, b = make_character("average", seed=0), make_character("average", seed=1)
-    src, tgt = _bank_pair(a, b)
-    T = 40
-    R = torch.eye(3).repeat(1, T, 22, 1, 1)
-    arm, fore = JOINT_INDEX["LeftArm"], JOINT_INDEX["LeftForeArm"]
-    R[0, :, fore] = roma.rotvec_to_rotmat(torch.tensor([0.0, 0.0, 1.2]))  # the elbow bent 69 degrees
-    root = a.rest_joints[0].expand(1, T, 3).clone()
-    _, g0 = forward_kinematics(R, root, tgt["offsets"][:, None], CANONICAL_PARENTS)
-    axis = torch.nn.functional.normalize(g0[0, 0, JOINT_INDEX["LeftHand"]] - g0[0, 0, arm], dim=-1)
-    wobble = 0.3 * torch.randn(T, generator=torch.Generator().manual_seed(4))
-    # turning the upper arm about the shoulder -> wrist axis swings the elbow and leaves the wrist
-    shoulder_global = torch.eye(3)  # every joint above is the identity here
-    R[0, :, arm] = roma.rotvec_to_rotmat(axis[None] * wobble[:, None]) @ shoulder_global
-    q = matrix_to_6d(R)
-    posed = pose_sensors(src["sensors"], src["sensor_weights"], R, root, src["offsets"], CANONICAL_PARENTS)
-    opts = PlacementOptions(contact=False, push=False, final_swivel_sigma=3.0)
-    out = place_arms(q, root, src, tgt, posed, as_layout("paper"), None, opts)
-    _, g_in = forward_kinematics(R, root, tgt["offsets"][:, None], CANONICAL_PARENTS)
-    _, g_out = forward_kinematics(rotation_6d_to_matrix(out), root, tgt["offsets"][:, None], CANONICAL_PARENTS)
-    hand = JOINT_INDEX["LeftHand"]
-    assert torch.allclose(g_out[0, :, hand], g_in[0, :, hand], atol=1e-2)
-
-    def roughness(g):
-        e = g[0, :, fore]
-        return float((e[2:] - 2 * e[1:-1] + e[:-2]).norm(dim=-1).mean())
-
-    assert roughness(g_out) < 0.5 * roughness(g_in), (roughness(g_out), roughness(g_in))
