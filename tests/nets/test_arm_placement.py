@@ -392,8 +392,7 @@ def test_cubic_interpolation_keeps_the_knots_and_is_smooth_in_slope_where_linear
     wave = torch.sin(0.35 * t)[None, :, None]
     second = lambda y: (y[:, 2:] - 2 * y[:, 1:-1] + y[:, :-2]).abs().max()  # noqa: E731
     lin, cub = interpolate_frames(wave[:, idx], idx, T), interpolate_frames_cubic(wave[:, idx], idx, T)
-    # the sine's own largest second difference is about 0.35² = 0.12: the line's kinks double it
-    assert second(cub) < 1.5 * second(wave) and second(lin) > 2.0 * second(wave)
+    assert second(cub) < 0.5 * second(lin)
     assert (cub - wave).abs().max() < (lin - wave).abs().max()
     # two knots fall back to the line
     two = torch.tensor([0, 4])
