@@ -143,12 +143,9 @@ class Retargeter:
     """Frames per piece when the batched path computes the source field of a whole clip (memory only)."""
     feature_stride: int | None = None
     """Frames: a network with per-frame latents (the light network) has them computed on every n-th frame
-    and interpolated between (the temporal head still runs on every frame); None: the network's
+    and interpolated linearly between (the temporal head still runs on every frame); None: the network's
     own ``feature_stride`` (its recipe's ``model.feature_stride``, default 1: every frame). The windowed
     reference path (``batched = False``) and training read every frame."""
-    feature_interpolation: str | None = None
-    """How the strided latents are filled in between: ``"linear"`` or ``"cubic"``; None: the network's own
-    (its recipe's ``model.feature_interpolation``, default linear)."""
 
     @torch.no_grad()
     def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank,
@@ -250,7 +247,7 @@ class Retargeter:
         among them; on ``q_base`` (T, 22, 6) where given)."""
         from .frame_threads import map_frame_ranges
         from .inference import source_inputs
-        from .nets.arm_placement import every_nth_frame, interpolate_frames, interpolate_frames_cubic
+        from .nets.arm_placement import every_nth_frame, interpolate_frames
 
         task, net = self.task, self.task.net
         T = q.shape[0]
@@ -266,10 +263,7 @@ class Retargeter:
             return net.frame_features(qs, p["field_src"], task.coords, src["height"], tgt["height"], **extra)[0]
 
         h = torch.cat(map_frame_ranges(piece, q.shape[0], most=max(1, int(self.segment))))
-        if len(idx) == T:
-            return h
-        cubic = (self.feature_interpolation or getattr(net, "feature_interpolation", "linear")) == "cubic"
-        return (interpolate_frames_cubic if cubic else interpolate_frames)(h[None], idx, T)[0]
+        return h if len(idx) == T else interpolate_frames(h[None], idx, T)[0]
 
     def _clip_field_features(self, q, root, src: dict, tgt: dict) -> torch.Tensor:
         """(T, d) DMI features of the whole clip (what ``task.retarget`` feeds the DMI encoder, per frame),

@@ -147,30 +147,3 @@ def test_light_network_latents_on_every_nth_frame_are_interpolated_between(pair_
     for bad in ("0", "1.5", "true"):
         with pytest.raises(ConfigError, match="model.feature_stride"):
             RetargetNetwork(to_plain(load_recipe("pretrained", small + [f"model.feature_stride={bad}"])))
-
-
-def test_light_network_latents_can_be_interpolated_as_a_cubic(pair_bank):
-    """``model.feature_interpolation: cubic`` (or ``Retargeter.feature_interpolation``): the latents on the
-    computed frames are the same, those between follow the cubic through them, not the line."""
-    from meshret.errors import ConfigError
-    from meshret.inference import RetargetNetwork
-    from meshret.nets.arm_placement import every_nth_frame, interpolate_frames_cubic
-
-    small = ["model.d_model=16", "model.layers=1", "model.heads=2", "model.ff=16", "model.widths=[8,8,16]"]
-    torch.manual_seed(5)
-    net = RetargetNetwork(to_plain(load_recipe("pretrained", small + ["model.feature_stride=3",
-                                                                       "+model.feature_interpolation=cubic"])))
-    assert net.net.feature_interpolation == "cubic"
-    r = Retargeter(net, window=8, overlap=3)
-    q, root = clip(41, seed=6)
-    src, tgt = pair_bank.select(torch.tensor([0])), pair_bank.select(torch.tensor([1]))
-    with torch.no_grad():
-        cubic = r._clip_frame_features(q, root, src, tgt)
-        r.feature_interpolation = "linear"
-        linear = r._clip_frame_features(q, root, src, tgt)
-    idx = every_nth_frame(41, 3)
-    torch.testing.assert_close(cubic[idx], linear[idx])
-    torch.testing.assert_close(cubic, interpolate_frames_cubic(linear[idx][None], idx, 41)[0])
-    assert (cubic[4] - linear[4]).abs().max() > 1e-5
-    with pytest.raises(ConfigError, match="model.feature_interpolation"):
-        RetargetNetwork(to_plain(load_recipe("pretrained", small + ["+model.feature_interpolation=spline"])))

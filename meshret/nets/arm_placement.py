@@ -312,35 +312,6 @@ def interpolate_frames(y: torch.Tensor, idx: torch.Tensor, T: int) -> torch.Tens
     return y[:, lo] * (1.0 - w) + y[:, hi] * w
 
 
-def interpolate_frames_cubic(y: torch.Tensor, idx: torch.Tensor, T: int) -> torch.Tensor:
-    """(B, T', ...) values on the increasing frames ``idx`` (first 0, last T − 1) -> (B, T, ...), a cubic
-    Hermite curve through them: the values at ``idx`` kept, the slope at each one the centred difference of
-    its neighbours (one-sided at the ends; Catmull-Rom on uneven knots), so the curve's first derivative is
-    continuous where the linear interpolation's jumps at every knot. Reproduces a linear sequence exactly,
-    and a quadratic one between evenly spaced inner knots.
-
-    Hand-written rather than taken from a library: torch has no spline interpolation over one axis of a
-    batch of any shape, and this is four polynomials.
-    """
-    n = len(idx)
-    if n < 3:
-        return interpolate_frames(y, idx, T)
-    tk = idx.to(y.dtype).reshape(1, n, *([1] * (y.ndim - 2)))
-    slope = torch.empty_like(y)
-    slope[:, 1:-1] = (y[:, 2:] - y[:, :-2]) / (tk[:, 2:] - tk[:, :-2])
-    slope[:, :1] = (y[:, 1:2] - y[:, :1]) / (tk[:, 1:2] - tk[:, :1])
-    slope[:, -1:] = (y[:, -1:] - y[:, -2:-1]) / (tk[:, -1:] - tk[:, -2:-1])
-    t = torch.arange(T)
-    hi = torch.searchsorted(idx, t).clamp(1, n - 1)
-    lo = hi - 1
-    shape = (1, T, *([1] * (y.ndim - 2)))
-    h = (idx[hi] - idx[lo]).to(y.dtype).reshape(shape)
-    s = (t - idx[lo]).to(y.dtype).reshape(shape) / h
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * y[:, lo] + (s3 - 2 * s2 + s) * h * slope[:, lo]
-            + (3 * s2 - 2 * s3) * y[:, hi] + (s3 - s2) * h * slope[:, hi])
-
-
 def hold_peaks(alpha: torch.Tensor, value: torch.Tensor, radius: int):
     """Each frame takes the strongest contact within ``radius`` frames (the nearest among equals).
 

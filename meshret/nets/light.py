@@ -169,9 +169,6 @@ class LightRetargeterNet(nn.Module):
         feature_stride: frames; at inference (:class:`meshret.retarget.Retargeter`) the per-frame latents
             (:meth:`frame_features`) are computed on every n-th frame and interpolated linearly between
             them, the temporal head still on every frame (1: every frame; training always reads every frame).
-        feature_interpolation: how the latents between those frames are filled in: ``"linear"``, or
-            ``"cubic"`` (:func:`~meshret.nets.arm_placement.interpolate_frames_cubic`: continuous in slope,
-            so a residual read from them has no kink every ``feature_stride`` frames).
     """
 
     #: the task gives this network the Copy pose's sensors, field and joints (see MeshRetTask.retarget)
@@ -180,8 +177,7 @@ class LightRetargeterNet(nn.Module):
     def __init__(self, d_model: int = 64, layers: int = 2, heads: int = 4, ff: int = 128, dropout: float = 0.0,
                  widths: Sequence[int] = (32, 32, 64), groups: Sequence[str] = ("left_arm", "right_arm"),
                  clamp: float = 4.0, field_dim: int | None = None, pointnet_layers: int | None = None,
-                 chunk_points: int | None = None, output_placement: dict | None = None, feature_stride: int = 1,
-                 feature_interpolation: str = "linear"):
+                 chunk_points: int | None = None, output_placement: dict | None = None, feature_stride: int = 1):
         super().__init__()
         self.output_placement = validated_placement(output_placement, "model.output_placement")
         if isinstance(feature_stride, bool) or not isinstance(feature_stride, int) or feature_stride < 1:
@@ -189,12 +185,6 @@ class LightRetargeterNet(nn.Module):
 
             raise ConfigError(f"model.feature_stride: expected a whole number of frames >= 1, got {feature_stride!r}")
         self.feature_stride = feature_stride
-        if feature_interpolation not in ("linear", "cubic"):
-            from ..errors import ConfigError
-
-            raise ConfigError("model.feature_interpolation: expected 'linear' or 'cubic', "
-                              f"got {feature_interpolation!r}")
-        self.feature_interpolation = feature_interpolation
         self.groups = list(groups)
         self.clamp = float(clamp)
         self.pairs = LightPairEncoder(self.groups, widths, d_model)

@@ -373,32 +373,6 @@ def test_every_nth_frame_keeps_the_ends_and_interpolation_is_exact_on_a_linear_s
     assert interpolate_frames(one, torch.tensor([0]), 1).tolist() == [[[3.0]]]
 
 
-def test_cubic_interpolation_keeps_the_knots_and_is_smooth_in_slope_where_linear_kinks():
-    """Ground truth by hand: a straight line is reproduced everywhere, a parabola between evenly spaced
-    inner knots, the values at the knots are kept, and on a sine the slope changes from frame to frame
-    far less than the linear interpolation's, whose slope jumps at every knot."""
-    from meshret.nets.arm_placement import every_nth_frame, interpolate_frames, interpolate_frames_cubic
-
-    T = 41
-    idx = every_nth_frame(T, 3)  # 0, 3, ..., 39 and the last frame 40 (an uneven last gap)
-    t = torch.arange(T, dtype=torch.float64)
-    line = torch.stack([2.0 * t - 1.0, -0.5 * t], -1)[None, :, None]  # (1, T, 1, 2)
-    torch.testing.assert_close(interpolate_frames_cubic(line[:, idx], idx, T), line)
-    parabola = (0.1 * t * t)[None, :, None]
-    cubic = interpolate_frames_cubic(parabola[:, idx], idx, T)
-    torch.testing.assert_close(cubic[:, idx], parabola[:, idx])
-    torch.testing.assert_close(cubic[:, 3:37], parabola[:, 3:37])  # the segments between inner knots
-    assert (interpolate_frames(parabola[:, idx], idx, T) - parabola)[:, 3:37].abs().max() > 0.1
-    wave = torch.sin(0.35 * t)[None, :, None]
-    second = lambda y: (y[:, 2:] - 2 * y[:, 1:-1] + y[:, :-2]).abs().max()  # noqa: E731
-    lin, cub = interpolate_frames(wave[:, idx], idx, T), interpolate_frames_cubic(wave[:, idx], idx, T)
-    assert second(cub) < 0.5 * second(lin)
-    assert (cub - wave).abs().max() < (lin - wave).abs().max()
-    # two knots fall back to the line
-    two = torch.tensor([0, 4])
-    torch.testing.assert_close(interpolate_frames_cubic(line[:, two], two, 5), line[:, :5])
-
-
 def test_contact_transfer_mirrors_a_hand_sunk_into_the_source_body():
     """A source hand 1.5 radii *behind* its body sensor (inside the source's body): cut, the target's
     hand would sit on the surface; mirrored, it sits 1.5 radii in front, so the pair keeps its distance."""
