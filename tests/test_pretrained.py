@@ -172,35 +172,64 @@ def test_bundled_output_stage_is_the_recipe_files():
     assert model.get("feature_stride", 1) == shipped.get("feature_stride", 1)  # the other inference-only setting
 
 
+def _bandai_wave_on_mousey(clip: str, target: str):
+    """The bundled model, its shipped stage options, a Bandai clip put on Mousey and the target character
+    (skips without ../shared/data)."""
+    from tests.conftest import shared_path
+
+    import meshret
+    from meshret.data.library import put_on_performer
+    from meshret.retarget import Retargeter
+
+    path = shared_path("bvh", "bandai", "dataset-1", f"dataset-1_{clip}.bvh")
+    chars = shared_path("mixamo", "characters")
+    torch.set_num_threads(2)
+    src = meshret.load_character(chars / "Mousey.npz")
+    tgt = meshret.load_character(chars / f"{target}.npz")
+    model = Retargeter.pretrained()
+    return model, dict(model.task.net.placement_options()), put_on_performer(meshret.load_motion(path), src), src, tgt
+
+
+def _joint_acceleration(out, tgt, joint: str) -> torch.Tensor:
+    """(T − 2,) the second difference of one joint's position over the clip (cm per frame², frame f at f − 1)."""
+    from meshret.kinematics import forward_kinematics
+    from meshret.rotations import rotation_6d_to_matrix
+    from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
+
+    _, g = forward_kinematics(rotation_6d_to_matrix(out.rotations), out.root, tgt.skeleton.offsets, CANONICAL_PARENTS)
+    x = g[:, JOINT_INDEX[joint]]
+    return (x[2:] - 2 * x[1:-1] + x[:-2]).norm(dim=-1)
+
+
 def test_straight_hint_stops_a_waving_elbow_snapping_for_one_frame():
     """Bandai's bye_childish (a fast wave) put on Mousey, onto Goblin_D_Shareyko with the bundled model:
     on frame 56 the turn back towards Copy finds the right arm straight, its elbow hint 0.4 cm off the
     shoulder → wrist axis, and without ``straight_hint`` the solve bent the elbow the other way for that
     frame (12 cm off the placed arm's, back on the next). With the placed arm's elbow filling in the
-    largest second difference of the elbow over frames 50–62 drops below two thirds."""
-    from tests.conftest import shared_path
-
-    import meshret
-    from meshret.data.library import put_on_performer
-    from meshret.kinematics import forward_kinematics
-    from meshret.retarget import Retargeter
-    from meshret.rotations import rotation_6d_to_matrix
-    from meshret.skeleton import CANONICAL_PARENTS, JOINT_INDEX
-
-    clip = shared_path("bvh", "bandai", "dataset-1", "dataset-1_bye_childish_001.bvh")
-    chars = shared_path("mixamo", "characters")
-    torch.set_num_threads(2)
-    src = meshret.load_character(chars / "Mousey.npz")
-    tgt = meshret.load_character(chars / "Goblin_D_Shareyko.npz")
-    motion = put_on_performer(meshret.load_motion(clip), src)
-    model = Retargeter.pretrained()
-    shipped = dict(model.task.net.placement_options())
-    elbow = JOINT_INDEX["RightForeArm"]
-    peaks = {}
-    for name, hint in (("off", None), ("on", 3.0)):
-        out = model.retarget(motion, src, tgt, place_arms={**shipped, "straight_hint": hint})
-        _, g = forward_kinematics(rotation_6d_to_matrix(out.rotations), out.root, tgt.skeleton.offsets,
-                                  CANONICAL_PARENTS)
-        e = g[50:63, elbow]
-        peaks[name] = float((e[2:] - 2 * e[1:-1] + e[:-2]).norm(dim=-1).max())
+    largest second difference of the elbow over frames 50–62 drops below two thirds (a hard solve: the
+    shipped soft IK keeps that arm off full extension, so there it is below two thirds either way)."""
+    model, shipped, motion, src, tgt = _bandai_wave_on_mousey("bye_childish_001", "Goblin_D_Shareyko")
+    hard = {**shipped, "soft_reach": None}
+    peaks = {name: float(_joint_acceleration(model.retarget(motion, src, tgt, place_arms=opts), tgt,
+                                             "RightForeArm")[50:61].max())
+             for name, opts in (("off", {**hard, "straight_hint": None}), ("on", {**hard, "straight_hint": 3.0}),
+                                ("shipped", shipped))}
     assert peaks["on"] < 0.67 * peaks["off"], peaks
+    assert peaks["shipped"] < 0.67 * peaks["off"], peaks
+
+
+def test_soft_reach_stops_an_elbow_snapping_out_of_a_straight_arm():
+    """Bandai's byebye_sad put on Mousey, onto Mutant with the bundled model: the last push-out pass
+    straightens the left arm (its wrist goal past the reach) and two frames later brings the goal back
+    within it; a hard solve then moves the elbow off the shoulder → wrist axis as the square root of the
+    shortfall, a one-frame snap (3.9 cm/frame² on frame 29 against Copy's 0.04). The shipped soft IK
+    (``soft_reach``) eases the last share of the reach in: the largest second difference of that elbow
+    over frames 24–34 and 140–150 falls below a quarter."""
+    model, shipped, motion, src, tgt = _bandai_wave_on_mousey("byebye_sad_001", "Mutant")
+    assert shipped.get("soft_reach"), "the bundled stage ships soft IK"
+    peaks = {}
+    for name, opts in (("hard", {**shipped, "soft_reach": None}), ("soft", shipped)):
+        acc = _joint_acceleration(model.retarget(motion, src, tgt, place_arms=opts), tgt, "LeftForeArm")
+        peaks[name] = float(torch.cat([acc[23:34], acc[139:150]]).max())
+    assert peaks["hard"] > 2.0, peaks  # the snap is there without it
+    assert peaks["soft"] < 0.25 * peaks["hard"], peaks

@@ -32,7 +32,9 @@ over time. Then, per frame and side (left, right), on the target posed with the 
    forearm's global rotations change by the rotation that takes their (bone, hinge) frames to the new
    ones, and the hand keeps its global orientation. Clavicles, spine, head and legs are untouched: the
    torso's orientation is the incoming one exactly. With ``swivel_sigma`` the elbow hints' swivel about
-   the shoulder → wrist-goal axis is low-passed over time first, so a bent arm does not flip its elbow.
+   the shoulder → wrist-goal axis is low-passed over time first, so a bent arm does not flip its elbow;
+   with ``soft_reach`` every solve eases the goal in over the last share of the reach (soft IK), so an
+   arm leaving full extension does not snap its elbow out.
 
 After the passes, two guards compare each side's arm with Copy's in the distance grid
 (:func:`arm_sink_depths`, per side and strided frame): ``sink_guard`` puts an arm sunk deeper than
@@ -50,7 +52,7 @@ Options measured and removed (their figures are in the README's "Its output stag
 that kept the source's contact pairs (``contact_slack``), a guard on the share of arm samples inside
 (``sink_share_guard``, superseded by ``sink_share_search``), keeping a pair of clapping hands together
 (``hand_pair``), a low-pass of the stage's whole change (``correction_sigma``), a final re-solve of the
-elbows' swivel (``final_swivel_sigma``) and soft IK (``soft_reach``).
+elbows' swivel (``final_swivel_sigma``).
 
 The displacements are low-passed over time (Gaussian, ``sigma`` frames) so the stage adds little
 jitter; a touch shorter than the low-pass would keep only a fraction of its pull (a hand brushing a
@@ -148,6 +150,11 @@ class PlacementOptions:
     #: axis low-passed over time with a Gaussian of this many frames (:func:`smooth_swivel`), so a bent arm
     #: whose hint lies almost on that axis does not flip its elbow round it from one frame to the next
     swivel_sigma: float | None = None
+    #: share of the arm's length, or None (off): every solve eases the wrist goal in over this last share
+    #: of the reach (soft IK, :func:`two_bone`): where a goal comes back within reach of a straight arm
+    #: the elbow's offset from the shoulder → wrist axis grows as the square root of the shortfall, a
+    #: one-frame snap of the elbow; eased, it grows smoothly
+    soft_reach: float | None = None
     #: frames, or None (off): first of all, the incoming rotations' change from Copy's (``q − q_copy`` in 6D,
     #: a network's residual) is low-passed over time with a Gaussian of this many frames
     #: (:func:`smooth_correction` from Copy; joints the residual never moves stay Copy's exactly): the
@@ -177,6 +184,9 @@ class PlacementOptions:
                               f"{self.direction_search!r}")
         if self.share_sigma is not None and not float(self.share_sigma) >= 0.0:
             raise ConfigError(f"placement.share_sigma: expected frames >= 0 or null, got {self.share_sigma!r}")
+        if self.soft_reach is not None and not 0.0 <= float(self.soft_reach) <= 0.5:
+            raise ConfigError(f"placement.soft_reach: expected a share of the arm's length in [0, 0.5] or null, "
+                              f"got {self.soft_reach!r}")
         for key in ("straight_hint", "residual_sigma"):
             if getattr(self, key) is not None and not float(getattr(self, key)) >= 0.0:
                 raise ConfigError(f"placement.{key}: expected a number >= 0 or null, got {getattr(self, key)!r}")
@@ -193,12 +203,16 @@ def _frame(x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, h, torch.linalg.cross(x, h, dim=-1)], -1)
 
 
-def two_bone(S, E, W, W_goal, E_hint):
+def two_bone(S, E, W, W_goal, E_hint, soft_reach: float | None = None):
     """New elbow and wrist positions for a wrist goal, the elbow turned towards a hint.
 
     Args:
         S, E, W: (..., 3) shoulder (upper-arm joint), elbow and wrist positions, cm.
         W_goal: (..., 3) where the wrist should go; E_hint: (..., 3) where the elbow would like to be.
+        soft_reach: share of the arm's length, or None: the goal's distance past ``(1 − soft_reach)`` of
+            the reach is eased in exponentially (soft IK: ``d0 + s (1 − exp(−(d − d0) / s))``), so the
+            elbow does not snap where the goal moves about at the end of the reach (near a straight arm
+            the elbow moves many times as far as the wrist).
 
     Returns:
         ``(E_new, W_new)`` (..., 3): bone lengths ``|E − S|`` and ``|W − E|`` kept; ``W_new`` is the goal,
@@ -209,6 +223,10 @@ def two_bone(S, E, W, W_goal, E_hint):
     dv = W_goal - S
     dist = dv.norm(dim=-1, keepdim=True)
     d = dist.clamp((a - b).abs() + 1e-3, a + b - 1e-3)
+    if soft_reach:  # soft IK: the last share of the reach approached exponentially (no elbow snap)
+        soft = float(soft_reach) * (a + b)
+        d0 = a + b - soft
+        d = torch.where(d > d0, d0 + soft * (1.0 - torch.exp(-(dist - d0) / soft)), d)
     u = F.normalize(dv, dim=-1)
     pole = E_hint - S
     v = pole - (pole * u).sum(-1, keepdim=True) * u
@@ -229,12 +247,13 @@ def _bone_rotation(x_old, x_new, h_old, h_new):
     return torch.where(ok[..., None, None], R_frame, R_swing)
 
 
-def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint):
+def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float | None = None):
     """Local rotations with both arms solved (see :func:`two_bone`).
 
     Args:
         R_local: (B, T, 22, 3, 3) local rotations; g_rot, g_pos: their global rotations and positions.
         wrist_goal, elbow_hint: (B, T, 2, 3) per side (left, right), cm.
+        soft_reach: :func:`two_bone`'s.
 
     Returns:
         (B, T, 22, 3, 3) local rotations; only the upper arms, forearms and hands change (the hands keep
@@ -244,7 +263,7 @@ def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint):
     for i, side in enumerate(SIDES):
         jS, jA, jF, jH = (JOINT_INDEX[f"{side}{n}"] for n in ("Shoulder", "Arm", "ForeArm", "Hand"))
         S, E, W = g_pos[:, :, jA], g_pos[:, :, jF], g_pos[:, :, jH]
-        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i])
+        E2, W2 = two_bone(S, E, W, wrist_goal[:, :, i], elbow_hint[:, :, i], soft_reach)
         h_old = torch.linalg.cross(E - S, W - E, dim=-1)
         h_new = torch.linalg.cross(E2 - S, W2 - E2, dim=-1)
         G_arm = _bone_rotation(E - S, E2 - S, h_old, h_new) @ g_rot[:, :, jA]
@@ -574,7 +593,7 @@ def arms_toward_copy_continuous(q, q_copy, share, long_way_deg: float | None = L
 
 
 def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | None = None,
-                               straight_hint_cm: float | None = None):
+                               straight_hint_cm: float | None = None, soft_reach: float | None = None):
     """:func:`arms_toward_copy_continuous`, then each arm re-solved (:func:`solve_arms`) so that its wrist
     lies ``share`` of the straight line from ``q``'s wrist to ``q_copy``'s, both taken from the shoulder
     (the upper-arm joint) on the target's ``offsets`` (B, 22, 3) cm (Copy's arm joints on ``q``'s trunk,
@@ -590,7 +609,8 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     low-passed). ``straight_hint_cm``: where the path's elbow lies within
     this many cm of the shoulder → wrist-goal axis (a straight arm, whose bend towards a nearer goal the
     hint's short across part points anywhere: an elbow 12–16 cm off for one frame of a wave), ``q``'s
-    own elbow's across part is added to the hint, by ``1 − across / straight_hint_cm``.
+    own elbow's across part is added to the hint, by ``1 − across / straight_hint_cm``. ``soft_reach``:
+    :func:`two_bone`'s.
     (B, T, 22, 6) rotations, ``share`` (B, T, 2) -> (B, T, 22, 6)."""
     start = arms_toward_copy_continuous(q, q_copy, share, long_way_deg=None)  # the bones' twist unbroken
     g_rot, g_pos = root_free_pose(start, offsets)
@@ -613,7 +633,7 @@ def arms_toward_copy_positions(q, q_copy, share, offsets, swivel_sigma: float | 
     if swivel_sigma:
         fade = (share / SWIVEL_FADE_SHARE).clamp(0.0, 1.0)[..., None]  # (B, T, 2, 1)
         hints = torch.lerp(hints, smooth_swivel_angle(g_pos, goals, hints, float(swivel_sigma)), fade)
-    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints)
+    R = solve_arms(rotation_6d_to_matrix(start), g_rot, g_pos, goals, hints, soft_reach)
     return matrix_to_6d(R)
 
 
@@ -808,7 +828,7 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
         if opts.swivel_sigma:
             hint = smooth_swivel(g_pos, goal, hint, float(opts.swivel_sigma))
         R = torch.cat(map_frame_ranges(lambda a, b, R=R, g_rot=g_rot, g_pos=g_pos, goal=goal, hint=hint: solve_arms(
-            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b]), T), 1)
+            R[:, a:b], g_rot[:, a:b], g_pos[:, a:b], goal[:, a:b], hint[:, a:b], opts.soft_reach), T), 1)
     on = (lambda x: x[:, idx]) if strided else (lambda x: x)
     guard = opts.sink_guard is not None
     if q_copy is not None and seg is not None and rest is not None and (guard or opts.sink_share_search is not None):
@@ -833,7 +853,8 @@ def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: 
             share = share * (1.0 - float(opts.direction_spares_contacts) * alpha.clamp(0.0, 1.0))
         if opts.position_blend:
             R = rotation_6d_to_matrix(arms_toward_copy_positions(matrix_to_6d(R), q_copy, share, tgt["offsets"],
-                                                                 opts.swivel_sigma, opts.straight_hint))
+                                                                 opts.swivel_sigma, opts.straight_hint,
+                                                                 opts.soft_reach))
         else:
             blend = arms_toward_copy_continuous if opts.continuous_blend else arms_toward_copy
             R = rotation_6d_to_matrix(blend(matrix_to_6d(R), q_copy, share))

@@ -39,6 +39,29 @@ def test_two_bone_stops_at_the_reach_on_the_goal_line():
     assert float(W2[0, :2].abs().max()) < 1e-3
 
 
+def test_soft_reach_eases_the_last_share_of_the_reach_and_leaves_nearer_goals_alone():
+    """Soft IK (arm 30 + 25 cm, soft share 0.1: the last 5.5 cm eased): goals nearer than 49.5 cm are
+    reached exactly; farther ones stop at ``49.5 + 5.5 (1 − exp(−(d − 49.5) / 5.5))``, short of the
+    reach, increasing with the goal's distance, continuous at 49.5; the elbow's bend changes less per
+    centimetre of the goal there than the hard solve's does."""
+    S, E, W = torch.zeros(1, 3), torch.tensor([[30.0, 0, 0]]), torch.tensor([[30.0, -25.0, 0]])
+    dist = torch.linspace(40.0, 70.0, 301)
+    goal = torch.zeros(301, 3)
+    goal[:, 2] = dist
+    hint = torch.tensor([[0.0, -1.0, 20.0]]).expand(301, 3)
+    E_soft, W_soft = two_bone(S.expand(301, 3), E.expand(301, 3), W.expand(301, 3), goal, hint, soft_reach=0.1)
+    E_hard, W_hard = two_bone(S.expand(301, 3), E.expand(301, 3), W.expand(301, 3), goal, hint)
+    reached = W_soft[:, 2]
+    expect = torch.where(dist > 49.5, 49.5 + 5.5 * (1 - torch.exp(-(dist - 49.5) / 5.5)), dist)
+    assert torch.allclose(reached, expect.clamp(max=55.0 - 1e-3), atol=1e-3)
+    assert torch.allclose(W_soft[dist <= 49.5], W_hard[dist <= 49.5], atol=1e-4)
+    assert bool((reached[1:] >= reached[:-1] - 1e-5).all()) and float(reached.max()) < 55.0
+    assert torch.allclose((E_soft - S).norm(dim=-1), torch.full((301,), 30.0), atol=1e-3)
+    near_end = (dist > 52.0) & (dist < 55.0)  # where the hard solve straightens the arm
+    step = lambda e: (e[1:] - e[:-1]).norm(dim=-1)[near_end[1:]].max()  # noqa: E731  cm of elbow per 0.1 cm
+    assert float(step(E_soft)) < 0.5 * float(step(E_hard))
+
+
 def test_solve_arms_puts_the_wrists_on_their_goals_and_keeps_the_rest():
     from meshret.procedural.bodies import make_character
 
@@ -673,6 +696,7 @@ def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_o
 @pytest.mark.parametrize("bad, message", [({"sink_share_search": 1.5}, "sink_share_search: expected a share"),
                                           ({"sink_share_search": -0.1}, "sink_share_search: expected a share"),
                                           ({"sink_steps": 0}, "sink_steps: expected a whole number"),
+                                          ({"soft_reach": 0.8}, "soft_reach: expected a share"),
                                           ({"straight_hint": -1.0}, "straight_hint: expected"),
                                           ({"residual_sigma": -1.0}, "residual_sigma: expected"),
                                           ({"direction_search": -0.1}, "direction_search: expected a cosine"),
