@@ -27,6 +27,7 @@ BATCHES = 24  # 2 epochs x 12 batches
 PLUGIN = '''
 import json
 import os
+import time
 
 from meshret.task import MeshRetTask
 
@@ -37,6 +38,7 @@ def training_step(self, batch, batch_idx):
     with open(os.environ["MESHRET_BATCHLOG"], "a") as f:
         f.write(json.dumps([[int(v) for v in batch["src"]], [int(v) for v in batch["tgt"]],
                             round(float(batch["q_src"].double().sum()), 3)]) + "\\n")
+    time.sleep(float(os.environ.get("MESHRET_BATCH_SLEEP", "0")))  # the run to be killed: time to catch it
     return _orig(self, batch, batch_idx)
 
 
@@ -91,7 +93,9 @@ def test_sigkill_then_resume_keeps_order_rows_and_names(tiny_data_root, tmp_path
     # killed in the second epoch, mid-epoch, then resumed
     log = tmp_path / "run.jsonl"
     env = _env(tiny_data_root, tmp_path, log)
-    p = start_meshret(_args(runs, "killed"), env, tmp_path)
+    # a quarter second a batch: on a loaded machine the poller below (a torch.load per look) once saw the
+    # run only after its last checkpoint; the data order does not depend on the pace
+    p = start_meshret(_args(runs, "killed"), {**env, "MESHRET_BATCH_SLEEP": "0.25"}, tmp_path)
     last = runs / "killed" / "checkpoints" / "last.ckpt"
     kill_when(p, lambda: last.exists() and _batches(last) >= 15, seconds=900, poll=0.05)
     done = _batches(last)
