@@ -687,22 +687,20 @@ def arm_sink_depths(R, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, res
     return side_sink(arm_sample_depths(R, root, tgt, rows, weights, n_arm, sdf, rest), seg, inside_share)
 
 
-def excess_share(depth, ref_depth, seg, limit: float, inside_share: bool = False) -> torch.Tensor:
+def excess_share(depth, ref_depth, seg, limit: float) -> torch.Tensor:
     """(1, T, 2) in [0, 1]: the excess of :func:`side_sink` of ``depth`` over that of ``ref_depth`` (both
     (T, n_arm) :func:`arm_sample_depths`), divided by ``limit`` (1 at and beyond it, 0 where no deeper)."""
-    excess = side_sink(depth, seg, inside_share) - side_sink(ref_depth, seg, inside_share)
+    excess = side_sink(depth, seg) - side_sink(ref_depth, seg)
     return (excess / max(float(limit), 1e-6)).clamp(0.0, 1.0)
 
 
-def sink_back_share(R, R_ref, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, limit: float,
-                    inside_share: bool = False) -> torch.Tensor:
+def sink_back_share(R, R_ref, root, tgt: dict, rows, weights, n_arm: int, seg, sdf, rest, limit: float) -> torch.Tensor:
     """(B, T, 2) in [0, 1]: how far each side's arm goes back to ``R_ref``'s, the excess of its
-    :func:`arm_sink_depths` (cm, or with ``inside_share`` the share of samples inside) over ``R_ref``'s,
-    divided by ``limit`` (1 at and beyond it, 0 where ``R`` sinks no deeper). Arguments as
+    :func:`arm_sink_depths` (mean depth, cm) over ``R_ref``'s, divided by ``limit`` (1 at and beyond it,
+    0 where ``R`` sinks no deeper). Arguments as
     :func:`arm_sink_depths`; ``R`` and ``R_ref`` (B, T, 22, 3, 3) on the same frames as ``root``."""
     geo = (tgt, rows, weights, n_arm, sdf, rest)
-    return excess_share(arm_sample_depths(R, root, *geo), arm_sample_depths(R_ref, root, *geo), seg, limit,
-                        inside_share)
+    return excess_share(arm_sample_depths(R, root, *geo), arm_sample_depths(R_ref, root, *geo), seg, limit)
 
 
 def place_arms(q, root, src: dict, tgt: dict, posed_src, layout, samples, opts: PlacementOptions | None = None,

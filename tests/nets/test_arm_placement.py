@@ -775,9 +775,10 @@ def test_place_arms_with_sink_search_takes_the_sunk_arm_out_as_far_as_the_search
 
 
 def test_smooth_correction_low_passes_the_change_and_keeps_the_incoming_motion():
-    """The stage's change to the incoming pose is low-passed over time: a frame-to-frame noisy correction on
-    the left arm loses most of its second difference, a constant one comes through as it is, joints the
-    stage did not change keep the incoming rotations, and sigma None or 0 gives the placed pose bit for bit."""
+    """A change to an incoming pose is low-passed over time (what ``residual_sigma`` does to the network's
+    residual on Copy): a frame-to-frame noisy correction on the left arm loses most of its second
+    difference, a constant one comes through as it is, joints not changed keep the incoming rotations,
+    and sigma None or 0 gives the changed pose bit for bit."""
     from meshret.nets.arm_placement import smooth_correction
 
     T = 40
