@@ -226,7 +226,10 @@ def two_bone(S, E, W, W_goal, E_hint, soft_reach: float | None = None):
     if soft_reach:  # soft IK: the last share of the reach approached exponentially (no elbow snap)
         soft = float(soft_reach) * (a + b)
         d0 = a + b - soft
-        d = torch.where(d > d0, d0 + soft * (1.0 - torch.exp(-(dist - d0) / soft)), d)
+        # the exponent clamped: where the branch is not taken (goals far inside the reach) an unclamped
+        # exp((d0 - dist) / soft) overflows for a small share, and torch.where's gradient would be NaN
+        eased = d0 + soft * (1.0 - torch.exp(-(dist - d0).clamp(min=0.0) / soft))
+        d = torch.where(d > d0, eased, d)
     u = F.normalize(dv, dim=-1)
     pole = E_hint - S
     v = pole - (pole * u).sum(-1, keepdim=True) * u

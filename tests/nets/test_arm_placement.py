@@ -62,6 +62,18 @@ def test_soft_reach_eases_the_last_share_of_the_reach_and_leaves_nearer_goals_al
     assert float(step(E_soft)) < 0.5 * float(step(E_hard))
 
 
+def test_soft_reach_keeps_gradients_finite_for_goals_far_inside_the_reach():
+    """A small soft share (0.1 % of a 55 cm arm) and goals 10-40 cm away: the eased branch is not taken,
+    the solve is the hard one, and the gradient through it (a stage trained through) is finite."""
+    S, E, W = torch.zeros(4, 3), torch.tensor([[30.0, 0, 0]]).expand(4, 3), torch.tensor([[30.0, -25.0, 0]]).expand(4, 3)
+    goal = torch.tensor([[0.0, 0.0, 10.0], [0.0, 5.0, 20.0], [3.0, 0.0, 30.0], [0.0, 0.0, 40.0]], requires_grad=True)
+    hint = torch.tensor([[0.0, -1.0, 20.0]]).expand(4, 3)
+    E2, W2 = two_bone(S, E, W, goal, hint, soft_reach=0.001)
+    assert torch.allclose(W2, goal.detach(), atol=1e-4)
+    (E2.sum() + W2.sum()).backward()
+    assert bool(torch.isfinite(goal.grad).all()), goal.grad
+
+
 def test_solve_arms_puts_the_wrists_on_their_goals_and_keeps_the_rest():
     from meshret.procedural.bodies import make_character
 
