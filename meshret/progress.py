@@ -20,11 +20,12 @@ class LineProgress:
     """tqdm's interface, printing a line at most every ``every`` seconds (and one at the end)."""
 
     def __init__(self, iterable=None, total=None, desc: str = "", every: float = LINE_EVERY_S, file=None, unit="it",
-                 **_):
+                 initial: int = 0, **_):
         self.iterable, self.desc, self.every, self.file, self.unit = iterable, desc, every, file or sys.stderr, unit
         if total is None and iterable is not None and hasattr(iterable, "__len__"):
             total = len(iterable)
-        self.total, self.n, self.postfix = total, 0, ""
+        # initial: work done before this bar (a resumed build); the time left is paced on the rest
+        self.total, self.n, self.initial, self.postfix = total, initial, initial, ""
         self.t0 = self._last = time.monotonic()
         self._closed, self._printed = False, None
 
@@ -46,9 +47,10 @@ class LineProgress:
     def _line(self) -> str:
         el = time.monotonic() - self.t0
         if self.total:
-            left = el / self.n * (self.total - self.n) if self.n else float("nan")
+            done = self.n - self.initial
+            left = el / done * (self.total - self.n) if done else float("nan")
             s = f"{self.desc}: {self.n}/{self.total} {self.unit} ({100 * self.n / self.total:.0f} %), {el:.0f} s elapsed"
-            s += f", ~{left:.0f} s left" if self.n and self.n < self.total else ""
+            s += f", ~{left:.0f} s left" if done and self.n < self.total else ""
         else:
             s = f"{self.desc}: {self.n} {self.unit}, {el:.0f} s elapsed"
         return s + (f" [{self.postfix}]" if self.postfix else "")

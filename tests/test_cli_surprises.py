@@ -61,12 +61,25 @@ def test_dataset_build_reports_a_line_per_body_off_a_terminal(tmp_path, monkeypa
 
     clock = iter(range(0, 1000, 6))  # 6 s per body: more than the 5 s between lines
     monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
-    monkeypatch.setattr(build, "_build_character", lambda job: {"name": f"body{job[0]}", "clips": 7})
+    monkeypatch.setattr(build, "build_body", lambda *job: {"name": f"body{job[0]}", "clips": 7})
     build.build_procedural(build.ProceduralConfig(n_characters=3, variations=1), tmp_path, workers=1, progress=True)
     err = capsys.readouterr().err
     lines = err.splitlines()
     assert "\r" not in err and len(lines) == 3 and all(ln.startswith("meshret data make: ") for ln in lines)
     assert lines[-1].startswith("meshret data make: 3/3 body (100 %)") and lines[-1].endswith("[body2: 7 clips]")
+
+
+def test_a_resumed_builds_progress_starts_at_the_bodies_done_and_paces_the_rest_on_this_call(monkeypatch):
+    """Resuming with 6 of 10 bodies built, 6 s for the next: 7/10 and 18 s left (3 more at 6 s), not the
+    1 s that counting the 6 earlier bodies as done in this call's time would promise."""
+    import meshret.progress as progress
+
+    clock = iter([0.0, 6.0, 6.0])
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
+    buf = io.StringIO()
+    bar = progress.LineProgress(total=10, initial=6, desc="meshret data make", every=5, file=buf, unit="body")
+    bar.update(1)
+    assert buf.getvalue().startswith("meshret data make: 7/10 body (70 %), 6 s elapsed, ~18 s left"), buf.getvalue()
 
 
 def test_progress_on_a_terminal_is_tqdm():

@@ -14,9 +14,10 @@ DEFAULT_BUILD_S = 340.0
 
 def add_arguments(p) -> None:
     sub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
-    make = sub.add_parser("make", help="build the procedural dataset into the cache (reused when present)")
+    make = sub.add_parser("make", help="build the procedural dataset into the cache (reused when present; an "
+                                             "interrupted build resumes with the bodies it had not finished)")
     _common(make)
-    make.add_argument("--force", action="store_true", help="rebuild even if the cache exists")
+    make.add_argument("--force", action="store_true", help="rebuild every body even if the cache (or part of it) exists")
     show = sub.add_parser("show", help="render a contact sheet PNG of the generated characters and one action")
     _common(show)
     show.add_argument("--out", default="data_contact_sheet.png",
@@ -95,8 +96,10 @@ def run(args) -> int:
     reasons = Counter(d["reason"] for c in index["characters"] for d in c["dropped"])
     left_out = ", ".join(f"{n} {r}" for r, n in sorted(reasons.items())) or "none"
     heights = [c["height"] for c in index["characters"]]
+    n_resumed = index.get("resumed_bodies", 0)  # absent in an index built before resuming existed
+    resumed = f" ({n_resumed} bodies built by an earlier, interrupted call)" if n_resumed else ""
     print(f"dataset: {folder}")
     print(f"{len(index['characters'])} bodies ({min(heights):.0f}-{max(heights):.0f} cm), {n_clips} clips at "
           f"{cfg.fps:g} fps; (body, clip) pairs left out: {left_out}; "
-          f"built in {index['build_seconds']} s, this call took {time.time() - t0:.1f} s")
+          f"built in {index['build_seconds']} s{resumed}, this call took {time.time() - t0:.1f} s")
     return 0

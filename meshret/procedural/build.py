@@ -12,7 +12,9 @@ metric of :func:`meshret.metrics.penetration.penetration` on every :data:`CHECK_
 The result lives in a versioned cache folder (``$MESHRET_DATA`` or ``~/.cache/meshret/data``) named by
 the generator version and a hash of the settings; re-running reuses it, and a changed generator
 version, seed or setting builds a new one. Files are written atomically, and the index last, so an
-interrupted build is never mistaken for a finished one.
+interrupted build is never mistaken for a finished one; run again, it builds only the bodies it had not
+finished (each finished body leaves a record in ``bodies/``). The version hashes the modules that make the
+data (:data:`GENERATOR_MODULES`), not this file's orchestration.
 """
 
 from __future__ import annotations
@@ -26,23 +28,23 @@ from pathlib import Path
 
 import torch
 
-from ..atomic import atomic_torch_save, atomic_write_text
+from ..atomic import atomic_write_text
 from ..character import Character
-from .actions import ACTIONS, plan
+from .actions import ACTIONS
+from .body_clips import CHECK_EVERY, MAX_ARM_INSIDE, body_name, build_body  # noqa: F401 (re-exported)
 
 GENERATOR_SERIES = "1"
-#: Largest share of arm vertices inside the rest of the body a kept clip may have on a checked frame.
-MAX_ARM_INSIDE = 0.01
-#: The builder's penetration check poses every this many frames of each clip.
-CHECK_EVERY = 3
+#: The modules whose code decides the data; their hash is in every cache folder's name. The build's
+#: orchestration (this file: workers, progress, resuming) is not among them.
+GENERATOR_MODULES = ("shapes.py", "layout.py", "bodies.py", "sdf.py", "actions.py", "body_model.py", "solve.py",
+                     "synth.py", "body_clips.py")
 
 
 def _generator_version() -> str:
     """The series plus a hash of the generator's own source files: any change to them rebuilds."""
     here = Path(__file__).parent
     h = hashlib.sha1()
-    for mod in ("shapes.py", "layout.py", "bodies.py", "sdf.py", "actions.py", "body_model.py", "solve.py", "synth.py",
-                "build.py"):
+    for mod in GENERATOR_MODULES:
         f = here / mod
         if f.exists():
             h.update(f.read_bytes())
@@ -73,47 +75,35 @@ def data_root() -> Path:
     return Path(os.environ.get("MESHRET_DATA", Path.home() / ".cache" / "meshret" / "data"))
 
 
-def _build_character(args):
-    """Worker: one body and all its clips (runs in a subprocess)."""
-    index, style, shape, cfg_dict, out_dir = args
+def _run_job(job):
+    """Worker: one body and all its clips (runs in a subprocess); returns ``(index, record)``."""
     torch.set_num_threads(1)
-    from .bodies import make_character
-    from .solve import BodyModel
-    from .synth import synthesize
+    return job[0], build_body(*job)
 
-    from ..metrics.penetration import motion_penetration
 
-    cfg = ProceduralConfig(**cfg_dict)
-    ch = make_character(shape, seed=cfg.seed * 1000 + index, name=f"proc_{index:03d}_{style}", resolution=cfg.resolution)
-    body = BodyModel(ch)
-    clips, dropped = [], []
-    for action in cfg.actions:
-        for v in range(cfg.variations):
-            p = plan(action, v, seed=cfg.seed, duration=tuple(cfg.duration))
-            clip = synthesize(body, p, fps=cfg.fps)
-            if clip.goal_error > 1.0:
-                dropped.append({"action": action, "variation": v, "reason": "contact out of reach",
-                                "goal_error": clip.goal_error})
-                continue
-            inside = float(motion_penetration(ch, clip.motion, CHECK_EVERY)[1].ratio.max())
-            if inside >= MAX_ARM_INSIDE:
-                dropped.append({"action": action, "variation": v, "reason": "arm inside the body",
-                                "goal_error": clip.goal_error, "arm_inside": round(inside, 4)})
-                continue
-            clips.append({"action": action, "variation": v, "motion": f"{action}_{v:02d}", "contact": p.contact,
-                          "root": clip.motion.root, "rotations": clip.motion.rotations,
-                          "contact_frames": clip.contact_frames, "goal_error": clip.goal_error,
-                          "arm_inside": inside})
-    out = Path(out_dir)
-    atomic_torch_save(ch.to_dict(), out / "characters" / f"{ch.name}.pt")
-    atomic_torch_save({"character": ch.name, "fps": cfg.fps, "clips": clips}, out / "clips" / f"{ch.name}.pt")
-    return {"name": ch.name, "style": style, "height": ch.height, "vertices": ch.num_vertices,
-            "clips": len(clips), "dropped": dropped}
+def _built_record(out: Path, index: int, style: str) -> dict | None:
+    """The record of body ``index`` if an earlier, interrupted build finished it (its record, character
+    and clips files all there), else None."""
+    name = body_name(index, style)
+    record = out / "bodies" / f"{name}.json"
+    if not (record.exists() and (out / "characters" / f"{name}.pt").exists()
+            and (out / "clips" / f"{name}.pt").exists()):
+        return None
+    try:
+        return json.loads(record.read_text())
+    except (OSError, ValueError):  # a record is written atomically, but a hand-edited one is rebuilt
+        return None
 
 
 def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = None, *, workers: int | None = None,
                      progress: bool = True, force: bool = False) -> Path:
-    """Build (or reuse) the procedural dataset; returns its folder (holding ``index.json``)."""
+    """Build (or reuse) the procedural dataset; returns its folder (holding ``index.json``).
+
+    An interrupted build resumes: each finished body leaves ``bodies/NAME.json`` beside its character
+    and clips files, and a later call with the same settings builds only the bodies without one
+    (``force`` rebuilds them all)."""
+    import sys
+
     from ..progress import progress_bar
     from .bodies import population_shapes
 
@@ -122,34 +112,45 @@ def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = No
     index_path = out / "index.json"
     if index_path.exists() and not force:
         return out
-    (out / "characters").mkdir(parents=True, exist_ok=True)
-    (out / "clips").mkdir(parents=True, exist_ok=True)
+    for sub in ("characters", "clips", "bodies"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
     shapes = population_shapes(cfg.n_characters, cfg.seed)
-    jobs = [(i, style, shape, asdict(cfg), str(out)) for i, (style, shape) in enumerate(shapes)]
-    workers = workers if workers is not None else min(len(jobs), os.cpu_count() or 1, 4)
+    results, jobs = {}, []  # results: body index -> its record
+    for i, (style, shape) in enumerate(shapes):
+        record = None if force else _built_record(out, i, style)
+        if record is not None:
+            results[i] = record
+        else:
+            jobs.append((i, style, shape, asdict(cfg), str(out)))
+    if results and progress:
+        print(f"meshret data make: resuming {out}: {len(results)} of {len(shapes)} bodies already built",
+              file=sys.stderr, flush=True)
+    workers = max(1, workers if workers is not None else min(len(jobs), os.cpu_count() or 1, 4))
     t0 = time.time()
-    results = []
     # a bar on a terminal, a line per finished body off one (a log file, CI: tqdm's carriage returns
     # would make one unreadable line at the end)
-    bar = progress_bar(total=len(jobs), desc="meshret data make", unit="body", disable=not progress)
-    if workers > 1:
+    bar = progress_bar(total=len(shapes), initial=len(results), desc="meshret data make", unit="body",
+                       disable=not progress)
+
+    def finished(i: int, record: dict) -> None:
+        results[i] = record
+        atomic_write_text(out / "bodies" / f"{record['name']}.json", json.dumps(record, indent=1))
+        bar.set_postfix_str(f"{record['name']}: {record['clips']} clips")
+        bar.update(1)
+
+    if workers > 1 and len(jobs) > 1:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(workers) as pool:
-            for r in pool.imap_unordered(_build_character, jobs):
-                results.append(r)
-                bar.set_postfix_str(f"{r['name']}: {r['clips']} clips")
-                bar.update(1)
+        with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+            for i, record in pool.imap_unordered(_run_job, jobs):
+                finished(i, record)
     else:
         for job in jobs:
-            r = _build_character(job)
-            results.append(r)
-            bar.set_postfix_str(f"{r['name']}: {r['clips']} clips")
-            bar.update(1)
+            finished(*_run_job(job))
     bar.close()
-    results.sort(key=lambda r: r["name"])
-    index = {"generator_version": GENERATOR_VERSION, "config": asdict(cfg), "characters": results,
-             "build_seconds": round(time.time() - t0, 1)}
+    index = {"generator_version": GENERATOR_VERSION, "config": asdict(cfg),
+             "characters": sorted(results.values(), key=lambda r: r["name"]),
+             "build_seconds": round(time.time() - t0, 1), "resumed_bodies": len(shapes) - len(jobs)}
     atomic_write_text(index_path, json.dumps(index, indent=1))
     return out
 

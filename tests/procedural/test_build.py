@@ -30,3 +30,85 @@ def test_built_clips_pass_the_builders_checks(tiny_data_root):
     idx = torch.arange(0, m.num_frames, CHECK_EVERY)
     ratio = penetration(pose_vertices(ch, m.matrices()[idx], m.root[idx]), ch.faces, ch.parts, ch.arm_radius).ratio
     assert float(ratio.max()) == pytest.approx(clip["arm_inside"], abs=1e-6)
+
+
+class _Stop(Exception):
+    pass
+
+
+def _same(a, b) -> bool:
+    """Equal nested dicts/lists of tensors and plain values (a zip archive's bytes name its temporary file)."""
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and torch.equal(a, b)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def test_an_interrupted_build_resumes_with_the_bodies_it_had_not_finished(tmp_path, monkeypatch, capsys):
+    """A build stopped after its first body (Ctrl-C, a crash) builds only the rest when run again, and
+    its files and index are those of a build that was never interrupted (the real builder, two bodies,
+    two actions)."""
+    import json
+
+    import meshret.procedural.build as build
+
+    cfg = build.ProceduralConfig(n_characters=2, variations=1, actions=["clap", "hands_on_hips"])
+    real, built = build.build_body, []
+
+    def stop_at_second(*job):
+        if job[0] == 1:
+            raise _Stop
+        built.append(job[0])
+        return real(*job)
+
+    monkeypatch.setattr(build, "build_body", stop_at_second)
+    with pytest.raises(_Stop):
+        build.build_procedural(cfg, tmp_path / "a", workers=1, progress=False)
+    folder = tmp_path / "a" / cfg.key()
+    assert not (folder / "index.json").exists() and built == [0]
+
+    def count(*job):
+        built.append(job[0])
+        return real(*job)
+
+    monkeypatch.setattr(build, "build_body", count)
+    assert build.build_procedural(cfg, tmp_path / "a", workers=1, progress=True) == folder
+    assert built == [0, 1]
+    assert f"resuming {folder}: 1 of 2 bodies already built" in capsys.readouterr().err
+
+    monkeypatch.setattr(build, "build_body", real)
+    fresh = build.build_procedural(cfg, tmp_path / "b", workers=1, progress=False)
+    index, fresh_index = (json.loads((f / "index.json").read_text()) for f in (folder, fresh))
+    assert index["characters"] == fresh_index["characters"] and len(index["characters"]) == 2
+    for sub in ("characters", "clips"):
+        for f in sorted((fresh / sub).glob("*.pt")):
+            assert _same(torch.load(folder / sub / f.name, weights_only=True), torch.load(f, weights_only=True)), f.name
+
+
+def test_force_rebuilds_every_body_and_a_damaged_record_is_rebuilt(tmp_path, monkeypatch):
+    """``force`` ignores the finished bodies' records; a record that does not parse is built again."""
+    import meshret.procedural.build as build
+
+    built = []
+
+    def stub(index, style, shape, cfg, out):
+        built.append(index)
+        name = build.body_name(index, style)
+        for sub in ("characters", "clips"):
+            (build.Path(out) / sub / f"{name}.pt").write_bytes(b"")
+        return {"name": name, "clips": 1, "dropped": []}
+
+    monkeypatch.setattr(build, "build_body", stub)
+    cfg = build.ProceduralConfig(n_characters=3, variations=1)
+    folder = build.build_procedural(cfg, tmp_path, workers=1, progress=False)
+    assert sorted(built) == [0, 1, 2]
+    (folder / "index.json").unlink()
+    damaged = sorted((folder / "bodies").glob("*.json"))[1]
+    damaged.write_text("{not json")
+    build.build_procedural(cfg, tmp_path, workers=1, progress=False)
+    assert sorted(built) == [0, 1, 1, 2]
+    build.build_procedural(cfg, tmp_path, workers=1, progress=False, force=True)
+    assert sorted(built) == [0, 0, 1, 1, 1, 2, 2]
