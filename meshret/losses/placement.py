@@ -40,14 +40,19 @@ class ContactKeepLoss(Loss):
         skip_paired: leave out the items that have a target motion on another character (ctx ``batch``:
             ``has_gt``, ``src``, ``tgt``): a procedural ground truth or a teacher's pair already says where
             the hands go, while a noisy source's own contact distances would ask them to sink.
+        min_distance: the target distance a contact asks for is at least this many arm radii (0: the
+            source's own). A source hand sunk into its body has hand-to-body sensor distances near 0, and
+            asking the target's for the same pulls its hand into the body the push-out term pushes it out
+            of; the output stage keeps placed hands ``contact_margin`` (0.5) arm radii off the body alike.
     """
 
     keys = ("posed_src", "posed_pred", "src", "tgt", "contact_groups")
 
-    def __init__(self, weight: float = 1.0, reach: float = 2.0, skip_paired: bool = False):
+    def __init__(self, weight: float = 1.0, reach: float = 2.0, skip_paired: bool = False, min_distance: float = 0.0):
         super().__init__(weight)
         self.reach = float(reach)
         self.skip_paired = bool(skip_paired)
+        self.min_distance = float(min_distance)
         if self.skip_paired:
             self.keys = (*self.keys, "batch")
 
@@ -65,7 +70,7 @@ class ContactKeepLoss(Loss):
             batch = self.get(ctx, "batch")
             paired = batch["has_gt"].bool() & (batch["src"] != batch["tgt"])
             contact = contact & ~paired.to(contact.device).reshape(-1, 1, 1, 1)
-        gap = torch.relu(d_tgt - d_src.detach())
+        gap = torch.relu(d_tgt - d_src.detach().clamp(min=self.min_distance))
         # squared up to one arm radius, linear beyond (Huber): a pair Copy leaves metres away must not
         # outweigh the push-out and placement terms
         gap = torch.where(gap < 1.0, gap.pow(2), 2.0 * gap - 1.0)

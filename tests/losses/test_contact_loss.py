@@ -42,3 +42,14 @@ def test_skip_paired_leaves_out_items_with_a_target_motion():
     same["batch"]["tgt"] = torch.zeros(2, dtype=torch.long)  # on the performer itself the "truth" is Copy
     assert torch.isclose(skip(same), plain(same))
     assert skip(_ctx(2.0, [6.0], [True])) == 0
+
+
+def test_min_distance_floors_the_distance_a_contact_asks_for():
+    """A source hand sunk onto its body (0.2 cm = 0.1 radii) asks the target's for 0.1 radii, unless the
+    floor (0.5 radii = 1 cm) says the hand may stay that far off; beyond the floor the gap counts from it."""
+    plain = LOSSES.build({"type": "contact"})
+    floored = LOSSES.build({"type": "contact", "min_distance": 0.5})
+    assert torch.isclose(plain(_ctx(0.2, [0.8], [False])), torch.tensor(0.3 ** 2))  # 0.4 - 0.1 radii
+    assert floored(_ctx(0.2, [0.8], [False])) == 0  # 0.4 radii: inside the floor
+    assert torch.isclose(floored(_ctx(0.2, [1.6], [False])), torch.tensor(0.3 ** 2))  # 0.8 - 0.5 radii
+    assert torch.isclose(floored(_ctx(2.0, [3.0], [False])), torch.tensor(0.25))  # above the floor: as plain
