@@ -62,6 +62,9 @@ def main(argv=None) -> int:
     except MeshretError as exc:
         print(f"meshret {args.command}: error: {_first_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: one line, not a traceback; what the command had written is kept
+        print(f"meshret {args.command}: interrupted", file=sys.stderr)
+        return 130
     except OSError as exc:  # a folder the user may not write, a disk full, a file that went away
         where = exc.filename or ""
         what = exc.strerror or _first_line(exc)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -81,6 +82,14 @@ def _run_job(job):
     return job[0], build_body(*job)
 
 
+def _ignore_sigint() -> None:
+    """Pool initializer: Ctrl-C reaches the workers too (one process group); only the parent handles it
+    (it stops the pool), so the terminal gets one message, not a traceback per worker."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _built_record(out: Path, index: int, style: str) -> dict | None:
     """The record of body ``index`` if an earlier, interrupted build finished it (its record, character
     and clips files all there), else None."""
@@ -102,8 +111,6 @@ def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = No
     An interrupted build resumes: each finished body leaves ``bodies/NAME.json`` beside its character
     and clips files, and a later call with the same settings builds only the bodies without one
     (``force`` rebuilds them all)."""
-    import sys
-
     from ..progress import progress_bar
     from .bodies import population_shapes
 
@@ -138,15 +145,21 @@ def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = No
         bar.set_postfix_str(f"{record['name']}: {record['clips']} clips")
         bar.update(1)
 
-    if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
+    try:
+        if workers > 1 and len(jobs) > 1:
+            import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-            for i, record in pool.imap_unordered(_run_job, jobs):
-                finished(i, record)
-    else:
-        for job in jobs:
-            finished(*_run_job(job))
+            with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_ignore_sigint) as pool:
+                for i, record in pool.imap_unordered(_run_job, jobs):
+                    finished(i, record)
+        else:
+            for job in jobs:
+                finished(*_run_job(job))
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"meshret data make: stopped with {len(results)} of {len(shapes)} bodies built, kept in {out}; "
+              "the same command again builds the rest", file=sys.stderr, flush=True)
+        raise
     bar.close()
     index = {"generator_version": GENERATOR_VERSION, "config": asdict(cfg),
              "characters": sorted(results.values(), key=lambda r: r["name"]),

@@ -112,3 +112,32 @@ def test_force_rebuilds_every_body_and_a_damaged_record_is_rebuilt(tmp_path, mon
     assert sorted(built) == [0, 1, 1, 2]
     build.build_procedural(cfg, tmp_path, workers=1, progress=False, force=True)
     assert sorted(built) == [0, 0, 1, 1, 1, 2, 2]
+
+
+def test_ctrl_c_during_data_make_keeps_the_bodies_built_and_says_how_to_resume(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in `meshret data make`: exit code 130, no traceback, a line saying how many bodies are kept
+    and that the same command resumes; the bodies finished before it are not built again."""
+    import meshret.procedural.build as build
+    from meshret.cli.main import main
+
+    built, ctrl_c = [], {"at": 2}
+
+    def stub(index, style, shape, cfg, out):
+        if index == ctrl_c["at"]:
+            raise KeyboardInterrupt
+        built.append(index)
+        name = build.body_name(index, style)
+        for sub in ("characters", "clips"):
+            (build.Path(out) / sub / f"{name}.pt").write_bytes(b"")
+        return {"name": name, "style": style, "height": 170.0, "vertices": 10, "clips": 1, "dropped": []}
+
+    monkeypatch.setattr(build, "build_body", stub)
+    argv = ["data", "make", "--characters", "3", "--variations", "1", "--root", str(tmp_path), "--workers", "1"]
+    assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and built == [0, 1]
+    assert "stopped with 2 of 3 bodies built" in err and "the same command again builds the rest" in err
+    assert err.strip().splitlines()[-1] == "meshret data: interrupted"
+    ctrl_c["at"] = None
+    assert main(argv) == 0
+    assert built == [0, 1, 2]
