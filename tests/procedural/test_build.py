@@ -141,3 +141,4 @@ def test_ctrl_c_during_data_make_keeps_the_bodies_built_and_says_how_to_resume(t
     ctrl_c["at"] = None
     assert main(argv) == 0
     assert built == [0, 1, 2]
+    assert "(2 bodies built by an earlier, interrupted call)" in capsys.readouterr().out
