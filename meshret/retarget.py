@@ -149,7 +149,7 @@ class Retargeter:
 
     @torch.no_grad()
     def _network(self, q: torch.Tensor, root: torch.Tensor, bank: CharacterBank,
-                 batched: bool | None = None, q_base: torch.Tensor | None = None) -> torch.Tensor:
+                 batched: bool | None = None, q_base: torch.Tensor | None = None, net=None) -> torch.Tensor:
         """(T, 22, 6) network output for the whole clip by overlapping windows, cross-faded.
 
         Args:
@@ -160,6 +160,9 @@ class Retargeter:
                 Both give the same windows (tested), so the cross-faded result is the same.
             q_base: (T, 22, 6) the placed pose a network after the arm placement corrects
                 (:mod:`meshret.nets.after_stage`), or None: Copy.
+            net: the network run, default ``task.net`` (a two-pass network's first pass,
+                :mod:`meshret.nets.two_pass`, is run through here too; it must be frame-local on the
+                batched path).
         """
         T = q.shape[0]
         W = min(self.window, T)
@@ -174,7 +177,14 @@ class Retargeter:
             ramp[-self.overlap:] = r.flip(0)
         starts = self._windows(T)
         if self.batched if batched is None else batched:
-            outs = self._window_outputs(q, root, src, tgt, starts, W, q_base)
+            outs = self._window_outputs(q, root, src, tgt, starts, W, q_base, net)
+        elif net is not None and net is not self.task.net:
+            from .inference import forward_pass
+
+            task = self.task
+            outs = [forward_pass(task.field, net, task.coords, task.parts, q[None, s:s + W], root[None, s:s + W],
+                                 src, tgt, False, None if q_base is None else q_base[None, s:s + W])[0]["q"][0]
+                    for s in starts]
         else:
             # an output placement stage (meshret.nets.placed) runs once over the clip, in retarget()
             outs = [self.task.retarget(q[None, s:s + W], root[None, s:s + W], src, tgt, place=False,
@@ -191,7 +201,7 @@ class Retargeter:
         return matrix_to_6d(rotation_6d_to_matrix(acc / wsum))
 
     def _window_outputs(self, q, root, src: dict, tgt: dict, starts: list[int], W: int,
-                        q_base: torch.Tensor | None = None) -> torch.Tensor:
+                        q_base: torch.Tensor | None = None, net=None) -> torch.Tensor:
         """(n_windows, W, 22, 6) network outputs of the windows ``q[s:s + W]``, batched.
 
         With the paper's wiring (:class:`~meshret.nets.retargeter.MeshRetNet` and a DMI encoder whose
@@ -205,7 +215,7 @@ class Retargeter:
         """
         from .nets.retargeter import MeshRetNet
 
-        task, net = self.task, self.task.net
+        task, net = self.task, self.task.net if net is None else net
         idx = torch.tensor(starts)[:, None] + torch.arange(W)  # (n, W) frame of each window slot
         qw, rw = q[idx], root[idx]
         n, step = len(starts), max(1, int(self.window_batch))
@@ -214,17 +224,18 @@ class Retargeter:
             # a network whose steps up to a temporal head read one frame each (the light network):
             # the clip's per-frame latents once (source and Copy sensors, fields, pair encoder), then
             # only the temporal head per window
-            h = self._clip_frame_features(q, root, src, tgt, q_base)  # (T, d)
+            h = self._clip_frame_features(q, root, src, tgt, q_base, net)  # (T, d)
             bw = q_base[idx] if q_base is not None else None
             return torch.cat([net.temporal_head(h[idx[i:i + step]], qw[i:i + step], rw[i:i + step],
                                                 src["hip_height"].expand(len(qw[i:i + step])),
                                                 tgt["hip_height"].expand(len(qw[i:i + step])),
                                                 None if bw is None else bw[i:i + step])["q"]
                               for i in range(0, n, step)])
-        if q_base is not None:
+        if q_base is not None or net is not task.net:
             from .errors import ConfigError
 
-            raise ConfigError("a placed base pose is read only by a network with frame_features (the light network)")
+            raise ConfigError("a base pose (or a first pass) is read only by a network with frame_features "
+                              "(the light network)")
         if type(net).forward is not MeshRetNet.forward or not getattr(getattr(net, "dmi", None), "frame_local", False):
             return torch.cat([task.retarget(qw[i:i + step], rw[i:i + step], one(src, len(qw[i:i + step])),
                                             one(tgt, len(qw[i:i + step])), place=False)[0]["q"]
@@ -240,16 +251,16 @@ class Retargeter:
                                         h_geo_src.expand(k, -1), qi))
         return torch.cat(outs)
 
-    def _clip_frame_features(self, q, root, src: dict, tgt: dict, q_base=None) -> torch.Tensor:
+    def _clip_frame_features(self, q, root, src: dict, tgt: dict, q_base=None, net=None) -> torch.Tensor:
         """(T, d) ``net.frame_features`` of the whole clip, in pieces of :attr:`segment` frames (side by side
         on threads, :mod:`meshret.frame_threads`), on every :attr:`feature_stride`-th frame and interpolated
         between, from the inputs :func:`meshret.inference.source_inputs` computes (the Copy pose's field
-        among them; on ``q_base`` (T, 22, 6) where given)."""
+        among them; on ``q_base`` (T, 22, 6) where given); ``net`` default ``task.net``."""
         from .frame_threads import map_frame_ranges
         from .inference import source_inputs
         from .nets.arm_placement import every_nth_frame, interpolate_frames
 
-        task, net = self.task, self.task.net
+        task, net = self.task, self.task.net if net is None else net
         T = q.shape[0]
         stride = self.feature_stride if self.feature_stride is not None else getattr(net, "feature_stride", 1)
         idx = every_nth_frame(T, stride)  # frame-local latents: any subset of frames is computed alike
@@ -322,6 +333,10 @@ class Retargeter:
             if guard and q_base is not None:  # the residual undone near contacts and where it sinks an arm
                 q = self._guard_to_base(m30, q, q_base, root, bank, target, guard)
             place_arms = False
+        elif callable(getattr(self.task.net, "first_pass", None) if self.task is not None else None):
+            # two passes (meshret.nets.two_pass): the second corrects the first's output
+            q_first = self._network(m30.rotations, m30.root, bank, net=self.task.net.first_pass())
+            q = self._network(m30.rotations, m30.root, bank, q_base=q_first)
         elif self.task is not None:
             q = self._network(m30.rotations, m30.root, bank)
         else:

@@ -124,6 +124,10 @@ class MeshRetTask(L.LightningModule):
         # a network after the arm placement (reads_base_pose) corrects the item's placed pose; the losses
         # that read "q_src" as the pose to stay near (rec, smooth) then read that pose
         q_base = batch.get("q_base") if getattr(self.net, "reads_base_pose", False) else None
+        first = getattr(self.net, "first_pass", None)
+        if callable(first):  # a second pass (meshret.nets.two_pass) corrects the frozen first pass's output
+            with torch.no_grad():
+                q_base = self._first_pass(first(), batch["q_src"], batch["root_src"], src, tgt)
         out, posed_src, selection, field_src = self.retarget(batch["q_src"], batch["root_src"], src, tgt,
                                                              q_base=q_base)
         R_pred = rotation_6d_to_matrix(out["q"])
@@ -148,6 +152,10 @@ class MeshRetTask(L.LightningModule):
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
                 "contact_groups": (self._hand_sensors.to(dev), self._body_sensors.to(dev)),
                 "disc_fake_logits": self.disc(out["q"])}
+
+    def _first_pass(self, net, q_src, root_src, src: dict, tgt: dict) -> torch.Tensor:
+        """(B, T, 22, 6) ``net``'s output on the batch (no output stage)."""
+        return forward_pass(self.field, net, self.coords, self.parts, q_src, root_src, src, tgt, False)[0]["q"]
 
     def _target_samples(self, tgt_idx, dev) -> tuple:
         """``(rows (B, P, 4, 3), weights (B, P, 22), n_arm)``: the batch targets' surface samples."""

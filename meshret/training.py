@@ -284,6 +284,9 @@ def load_initial_weights(task, source) -> None:
         raise ConfigError(f"init_weights: no such file {path}")
     try:
         state = load_checkpoint(path)["state_dict"]
+        initial = getattr(task.net, "initial_state", None)
+        if callable(initial):  # e.g. a two-pass network started from one pass's weights twice
+            state = initial(state)
         task.load_state_dict(state, strict=True)
     except (RuntimeError, KeyError) as exc:
         raise ConfigError(f"init_weights: {path} does not fit the recipe's network "

@@ -1,0 +1,17 @@
+_base_: pretrained
+description: >-
+  Two passes of the bundled network (meshret_light_two_pass, issue 14): pass 1 is the bundled network,
+  frozen; pass 2, started from the same weights with its head zeroed (untrained it is pass 1 exactly),
+  reads the first pass's output pose on the target (its posed sensors, its field on the source's pairs,
+  each pair's height above the target's surface: negative where an arm of pass 1's output is inside the
+  body) and corrects its eight arm joints, trained on the bundled recipe's terms. The bundled network
+  never sees the pose it outputs; on bodies unlike its training characters it reaches the source's
+  contacts through the torso (the network alone raises Copy's penetration on the glTF characters to
+  1.42x). At inference pass 1, pass 2, then the bundled output stage (model.output_placement).
+
+init_weights: pretrained
+model:
+  # the bundled recipe's network and output stage (recipe pretrained), as a second pass on the first
+  {"type": "meshret_light_two_pass", "d_model": 64, "layers": 2, "heads": 4, "ff": 128, "widths": [16, 32, 64], "dropout": 0.0, "output_placement": {"push": true, "mirror": true, "contact_margin": 0.5, "passes": 3, "max_push": 0.35, "stride": 3, "arm_samples": 128, "copy_near_contacts": 1.0, "contact_hold": 3, "sink_guard": 2.0, "sink_share_search": 0.05, "direction_search": 0.01, "direction_spares_contacts": 0.5, "continuous_blend": true, "position_blend": true, "swivel_sigma": 4, "straight_hint": 3, "residual_sigma": 3, "soft_reach": 0.05}, "feature_stride": 3}
+optim: {lr: 5.0e-4, disc_lr: 1.0e-4, grad_clip: 1.0}
+trainer: {max_epochs: 10, max_time: "00:00:45:00", log_every_n_steps: 10}
