@@ -1,4 +1,5 @@
-"""``meshret data make`` (build the embedded default dataset) and ``meshret data show`` (contact sheet)."""
+"""``meshret data make`` (build the embedded default dataset), ``meshret data show`` (contact sheet) and
+``meshret data clean`` (remove the folders an older generator left in the cache)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,10 @@ def add_arguments(p) -> None:
     show.add_argument("--out", default="data_contact_sheet.png",
                       help="output PNG (default: data_contact_sheet.png in the working folder)")
     show.add_argument("--action", default="clap", help="the action shown on three bodies")
+    clean = sub.add_parser("clean", help="list the dataset folders an older generator version left in the cache "
+                                         "(--yes removes them)")
+    clean.add_argument("--root", default=None, help="cache folder (default $MESHRET_DATA or ~/.cache/meshret/data)")
+    clean.add_argument("--yes", action="store_true", help="remove the stale folders (without it they are only listed)")
 
 
 def _common(p) -> None:
@@ -71,11 +76,67 @@ def _show_folder(args, root: Path):
     return build_procedural(cfg, root, workers=args.workers), True
 
 
+def _megabytes(n: int) -> str:
+    return f"{n / 2**20:,.0f} MB"
+
+
+def _describe(d) -> str:
+    """One cached folder: its settings (from its index or build record), generator version and size."""
+    import json
+
+    cfg = {}
+    for name in ("index.json", "build.json"):
+        try:
+            cfg = json.loads((d.path / name).read_text())["config"]
+            break
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    shape = f"{cfg['n_characters']} bodies x {cfg['variations']} variations, " if "n_characters" in cfg else ""
+    done = "" if d.finished else ", unfinished"
+    return f"{d.path.name} ({shape}generator {d.version or 'unknown'}{done}, {_megabytes(d.size)})"
+
+
+def clean(root: Path, remove: bool) -> int:
+    """``meshret data clean``: list (and with ``remove`` delete) the stale dataset folders under ``root``."""
+    import shutil
+
+    from ..errors import InvalidValueError
+    from ..procedural.build import GENERATOR_VERSION
+    from ..procedural.stale import cached_datasets
+
+    if root.exists() and not root.is_dir():
+        raise InvalidValueError(f"--root: {root} is a file, expected the cache folder")
+    found = cached_datasets(root)
+    stale = [d for d in found if d.status == "stale"]
+    kept = [d for d in found if d.status != "stale"]
+    freed = sum(d.size for d in stale)
+    if not stale:
+        print(f"meshret data clean: no stale dataset folders in {root} (generator {GENERATOR_VERSION}; "
+              f"{len(kept)} kept, {_megabytes(sum(d.size for d in kept))})")
+        return 0
+    print(f"meshret data clean: {len(stale)} dataset folders in {root} were built by another generator version "
+          f"than this one's ({GENERATOR_VERSION}), {_megabytes(freed)}:")
+    for d in stale:
+        print(f"  {_describe(d)}")
+    for d in kept:
+        why = "current" if d.status == "current" else "kept: its generator version is not recorded"
+        print(f"  kept ({why}): {_describe(d)}")
+    if not remove:
+        print("nothing removed; `meshret data clean --yes` removes the folders listed above as built by another version")
+        return 0
+    for d in stale:
+        shutil.rmtree(d.path)
+    print(f"removed {len(stale)} folders, {_megabytes(freed)} freed")
+    return 0
+
+
 def run(args) -> int:
     from ..procedural.build import build_procedural, data_root, load_index
 
     t0 = time.time()
     root = Path(args.root) if args.root else data_root()
+    if args.data_command == "clean":
+        return clean(root, args.yes)
     if args.data_command == "show":
         from .common import check_output
 

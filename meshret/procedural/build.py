@@ -121,6 +121,9 @@ def build_procedural(cfg: ProceduralConfig | None = None, root: Path | None = No
         return out
     for sub in ("characters", "clips", "bodies"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    # what an unfinished folder was started with (``meshret data clean`` tells a stale one from a resumable one)
+    atomic_write_text(out / "build.json", json.dumps({"generator_version": GENERATOR_VERSION, "config": asdict(cfg)},
+                                                     indent=1))
     shapes = population_shapes(cfg.n_characters, cfg.seed)
     results, jobs = {}, []  # results: body index -> its record
     for i, (style, shape) in enumerate(shapes):
