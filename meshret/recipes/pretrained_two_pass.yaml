@@ -8,6 +8,11 @@ description: >-
   never sees the pose it outputs; on bodies unlike its training characters it reaches the source's
   contacts through the torso (the network alone raises Copy's penetration on the glTF characters to
   1.42x). At inference pass 1, pass 2, then the bundled output stage (model.output_placement).
+  Measured (1,000 batches, 45 min on 2 threads, epoch 8 by the procedural validation MSE; README "Two
+  passes"): the network alone lowers the penetration on all three real sets (held-out 0.96x -> 0.89x
+  Copy's, glTF 1.42x -> 1.32x, FBX targets 1.79x -> 1.56x) but through the stage it is the bundled
+  model within 0.02 (held-out 0.66x, 0.59x, kept 0.476) and loses the FBX targets' 0.93x (1.00x);
+  on the slim Mannequin both passes still pull the hands into the pelvis. Not the bundled model.
 
 init_weights: pretrained
 model:
