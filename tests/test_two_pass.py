@@ -137,6 +137,11 @@ def test_initial_weights_go_to_both_passes_with_a_fresh_second_head():
     assert all(torch.equal(second[k], v) for k, v in bundled.items() if not k.startswith("head."))
     assert bundled["head.weight"].abs().sum() > 0 and second["head.weight"].abs().sum() == 0
     assert all(not p.requires_grad for p in task.net.first.parameters())
+    # a run started from an earlier two-pass run keeps its second pass's head
+    torch.nn.init.normal_(task.net.head.weight, std=0.05)
+    again = MeshRetTask(to_plain(load_recipe("pretrained_two_pass")))
+    again.load_state_dict(task.net.initial_state(task.state_dict()))
+    assert torch.equal(again.net.head.weight, task.net.head.weight)
 
 
 def test_a_first_pass_is_read_only_by_a_frame_local_network(pair_bank):  # noqa: F811

@@ -24,7 +24,6 @@ sensor FK). Shapes as :class:`~meshret.nets.light.LightRetargeterNet` (``q_base`
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from ..registry import ENCODERS
 from .light import LightRetargeterNet
@@ -59,16 +58,12 @@ class TwoPassLightRetargeterNet(LightRetargeterNet):
 
     @staticmethod
     def initial_state(state: dict) -> dict:
-        """A one-pass light network's task ``state_dict`` (``net.*``, ``disc.*``) as this network's: the same
-        weights for both passes (``init_weights: pretrained`` starts from the bundled network twice)."""
+        """A one-pass light network's task ``state_dict`` (``net.*``, ``disc.*``) as this network's: its weights
+        for both passes, the second pass's head at zero (the run starts at the first pass's output;
+        ``init_weights: pretrained`` starts from the bundled network). A two-pass state is returned as it is
+        (a run started from an earlier two-pass run keeps its second pass)."""
         if any(k.startswith("net.first.") for k in state):
             return state
         nets = {k: v for k, v in state.items() if k.startswith("net.")}
-        return {**state, **{"net.first." + k[4:]: v for k, v in nets.items()}}
-
-    def after_initial_weights(self) -> None:
-        """Called once a run starts from earlier weights: the second pass's head goes back to zero, so the
-        run starts at the first pass's output."""
-        nn.init.zeros_(self.head.weight)
-        nn.init.zeros_(self.head.bias)
-
+        heads = {k: torch.zeros_like(state[k]) for k in ("net.head.weight", "net.head.bias") if k in state}
+        return {**state, **heads, **{"net.first." + k[4:]: v for k, v in nets.items()}}
