@@ -81,17 +81,11 @@ def _megabytes(n: int) -> str:
 
 
 def _describe(d) -> str:
-    """One cached folder: its settings (from its index or build record), generator version and size."""
-    import json
-
-    cfg = {}
-    for name in ("index.json", "build.json"):
-        try:
-            cfg = json.loads((d.path / name).read_text())["config"]
-            break
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-    shape = f"{cfg['n_characters']} bodies x {cfg['variations']} variations, " if "n_characters" in cfg else ""
+    """One cached folder (a :class:`~meshret.procedural.stale.CachedDataset`): its settings, generator
+    version and size."""
+    cfg = d.config
+    known = {"n_characters", "variations"} <= cfg.keys()
+    shape = f"{cfg['n_characters']} bodies x {cfg['variations']} variations, " if known else ""
     done = "" if d.finished else ", unfinished"
     return f"{d.path.name} ({shape}generator {d.version or 'unknown'}{done}, {_megabytes(d.size)})"
 

@@ -19,12 +19,14 @@ from pathlib import Path
 @dataclass(frozen=True)
 class CachedDataset:
     """One ``procedural-v*`` folder of the cache: ``status`` is ``current``, ``stale`` or ``unknown``;
-    ``version`` the generator version it names (None: unknown); ``finished`` whether it has its index;
-    ``size`` bytes on disk."""
+    ``version`` the generator version it names (None: unknown); ``config`` the settings its record names
+    (``ProceduralConfig`` as a dict; empty: unknown); ``finished`` whether it has its index; ``size`` bytes
+    on disk."""
 
     path: Path
     status: str
     version: str | None
+    config: dict
     finished: bool
     size: int
 
@@ -40,13 +42,16 @@ def folder_bytes(folder: Path) -> int:
     return total
 
 
-def _named_version(folder: Path) -> str | None:
+def _record(folder: Path) -> tuple[str | None, dict]:
+    """(generator version, settings) a folder's index (a finished build) or build record names, else (None, {})."""
     for name in ("index.json", "build.json"):
         try:
-            return str(json.loads((folder / name).read_text())["generator_version"])
-        except (OSError, ValueError, KeyError, TypeError):
+            record = json.loads((folder / name).read_text())
+            config = record.get("config")
+            return str(record["generator_version"]), config if isinstance(config, dict) else {}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
             continue
-    return None
+    return None, {}
 
 
 def cached_datasets(root: Path, version: str | None = None) -> list[CachedDataset]:
@@ -62,7 +67,8 @@ def cached_datasets(root: Path, version: str | None = None) -> list[CachedDatase
     out = []
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and not p.is_symlink()
                          and p.name.startswith("procedural-v")):
-        named = _named_version(folder)
+        named, config = _record(folder)
         status = "unknown" if named is None else ("current" if named == version else "stale")
-        out.append(CachedDataset(folder, status, named, (folder / "index.json").is_file(), folder_bytes(folder)))
+        out.append(CachedDataset(folder, status, named, config, (folder / "index.json").is_file(),
+                                 folder_bytes(folder)))
     return out
