@@ -1,5 +1,6 @@
 """``meshret data make`` (build the embedded default dataset), ``meshret data show`` (contact sheet) and
-``meshret data clean`` (remove the folders an older generator left in the cache)."""
+``meshret data clean`` (remove the folders an older generator left in the cache, and the sensor cache's
+files of an older version)."""
 
 from __future__ import annotations
 
@@ -25,9 +26,15 @@ def add_arguments(p) -> None:
                       help="output PNG (default: data_contact_sheet.png in the working folder)")
     show.add_argument("--action", default="clap", help="the action shown on three bodies")
     clean = sub.add_parser("clean", help="list the dataset folders an older generator version left in the cache "
-                                         "(--yes removes them)")
-    clean.add_argument("--root", default=None, help="cache folder (default $MESHRET_DATA or ~/.cache/meshret/data)")
-    clean.add_argument("--yes", action="store_true", help="remove the stale folders (without it they are only listed)")
+                                         "and the sensor cache's files of an older version (--yes removes them)")
+    clean.add_argument("--root", default=None, help="dataset cache folder (default $MESHRET_DATA or ~/.cache/meshret/data; "
+                                                    "the sensor cache is $MESHRET_CACHE or ~/.cache/meshret/sensors)")
+    clean.add_argument("--yes", action="store_true", help="remove the stale dataset folders and sensor-cache files "
+                                                          "(without it they are only listed)")
+    clean.add_argument("--sensors", action="store_true",
+                       help="with --yes, remove every sensor set and body distance grid of the sensor cache, current "
+                            "ones too (each is recomputed from its character on next use, a few seconds per "
+                            "character); other files and subfolders are kept")
 
 
 def _common(p) -> None:
@@ -90,16 +97,29 @@ def _describe(d) -> str:
     return f"{d.path.name} ({shape}generator {d.version or 'unknown'}{done}, {_megabytes(d.size)})"
 
 
-def clean(root: Path, remove: bool) -> int:
-    """``meshret data clean``: list (and with ``remove`` delete) the stale dataset folders under ``root``."""
+def clean(root: Path, remove: bool, every_sensor_file: bool = False) -> int:
+    """``meshret data clean``: list (and with ``remove`` delete) the stale dataset folders under ``root``,
+    then the sensor cache's stale files (with ``every_sensor_file``: all its sensor sets and grids)."""
+    from ..errors import InvalidValueError
+    from ..sensors.scs import cache_dir
+
+    sensor_folder = cache_dir()
+    if root.exists() and not root.is_dir():
+        raise InvalidValueError(f"--root: {root} is a file, expected the cache folder")
+    if sensor_folder.exists() and not sensor_folder.is_dir():  # checked before anything is removed
+        raise InvalidValueError(f"sensor cache: {sensor_folder} ($MESHRET_CACHE or ~/.cache/meshret/sensors) "
+                                "is a file, expected a folder")
+    _clean_datasets(root, remove)
+    _clean_sensor_cache(sensor_folder, remove, every_sensor_file)
+    return 0
+
+
+def _clean_datasets(root: Path, remove: bool) -> None:
     import shutil
 
-    from ..errors import InvalidValueError
     from ..procedural.build import GENERATOR_VERSION
     from ..procedural.stale import cached_datasets
 
-    if root.exists() and not root.is_dir():
-        raise InvalidValueError(f"--root: {root} is a file, expected the cache folder")
     found = cached_datasets(root)
     stale = [d for d in found if d.status == "stale"]
     kept = [d for d in found if d.status != "stale"]
@@ -107,7 +127,7 @@ def clean(root: Path, remove: bool) -> int:
     if not stale:
         print(f"meshret data clean: no stale dataset folders in {root} (generator {GENERATOR_VERSION}; "
               f"{len(kept)} kept, {_megabytes(sum(d.size for d in kept))})")
-        return 0
+        return
     print(f"meshret data clean: {len(stale)} dataset folders in {root} were built by another generator version "
           f"than this one's ({GENERATOR_VERSION}), {_megabytes(freed)}:")
     for d in stale:
@@ -117,11 +137,39 @@ def clean(root: Path, remove: bool) -> int:
         print(f"  kept ({why}): {_describe(d)}")
     if not remove:
         print("nothing removed; `meshret data clean --yes` removes the folders listed above as built by another version")
-        return 0
+        return
     for d in stale:
         shutil.rmtree(d.path)
     print(f"removed {len(stale)} folders, {_megabytes(freed)} freed")
-    return 0
+
+
+def _clean_sensor_cache(folder: Path, remove: bool, every: bool) -> None:
+    """The summary line of the sensor cache, then what was (or would be) removed: its stale files, or with
+    ``every`` all its sensor sets and grids; foreign files are never touched."""
+    from ..body_sdf import VERSION as GRID_VERSION
+    from ..sensor_cache import cached_sensor_files
+    from ..sensors.scs import VERSION as SENSOR_VERSION
+
+    listed = cached_sensor_files(folder)
+    found = [f for f in listed if f.status != "foreign"]
+    stale = [f for f in found if f.status == "stale"]
+    n_sets = sum(f.kind == "sensors" for f in found)
+    foreign = f"; {len(listed) - len(found)} other .pt files left alone" if len(listed) > len(found) else ""
+    print(f"sensor cache {folder}: {len(found)} files, {_megabytes(sum(f.size for f in found))} ({n_sets} sensor "
+          f"sets, {len(found) - n_sets} body distance grids); {len(stale)} stale, {_megabytes(sum(f.size for f in stale))} "
+          f"(named with another version than sensors {SENSOR_VERSION}, grids {GRID_VERSION}){foreign}")
+    doomed, what = (found, "sensor-cache files") if every else (stale, "stale sensor-cache files")
+    if not doomed:
+        return
+    freed = _megabytes(sum(f.size for f in doomed))
+    again = " (each is recomputed from its character on next use, a few seconds per character)" if every else ""
+    if not remove:
+        flags = "--sensors --yes" if every else "--yes"
+        print(f"nothing removed there; `meshret data clean {flags}` removes the {len(doomed)} {what}, {freed}{again}")
+        return
+    for f in doomed:
+        f.path.unlink(missing_ok=True)
+    print(f"removed {len(doomed)} {what}, {freed} freed{again}")
 
 
 def run(args) -> int:
@@ -130,7 +178,7 @@ def run(args) -> int:
     t0 = time.time()
     root = Path(args.root) if args.root else data_root()
     if args.data_command == "clean":
-        return clean(root, args.yes)
+        return clean(root, args.yes, args.sensors)
     if args.data_command == "show":
         from .common import check_output
 
