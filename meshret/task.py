@@ -78,13 +78,22 @@ class MeshRetTask(L.LightningModule):
         self.net_reads_samples = bool(getattr(self.net, "reads_samples", False))
         self.needs_samples = "posed_samples_pred" in self.losses.keys or self.net_reads_samples
         self.samples = None
+        #: the bank characters' distance grids (meshret.body_sdf), when a loss reads them (grid_penetration)
+        self.needs_grids = "body_grids" in self.losses.keys
+        self.body_grids = None
 
     def attach_characters(self, characters) -> None:
-        """Surface samples (:mod:`meshret.sensors.samples`) of the bank's characters, in bank order."""
+        """Surface samples (:mod:`meshret.sensors.samples`) of the bank's characters, in bank order, and
+        their distance grids (:func:`meshret.body_sdf.body_sdf`, cached on disk) when a loss reads them."""
         from .sensors.samples import stack_samples
 
+        characters = list(characters)
         node = dict(self.recipe.get("samples") or {})
-        self.samples = stack_samples(list(characters), **node)
+        self.samples = stack_samples(characters, **node)
+        if self.needs_grids:
+            from .body_sdf import body_sdf
+
+            self.body_grids = [body_sdf(c) for c in characters]
 
     def configure_metrics(self) -> None:
         """The recipe's ``metrics:`` (:mod:`meshret.metrics.inputs`) that validation can feed: those
@@ -144,9 +153,21 @@ class MeshRetTask(L.LightningModule):
         if "posed_samples_pred" in self.losses.keys:
             rows, weights, _ = self._target_samples(batch["tgt"], dev)
             stride = int(self.recipe.get("samples_frame_stride", 2))
-            extra = {"posed_samples_pred": pose_sensors(rows, weights, R_pred[:, ::stride], out["root"][:, ::stride],
-                                                        tgt["offsets"], CANONICAL_PARENTS),
+            R_s, root_s = R_pred[:, ::stride], out["root"][:, ::stride]
+            fk_s = forward_kinematics(R_s, root_s, tgt["offsets"][:, None], CANONICAL_PARENTS)
+            extra = {"posed_samples_pred": pose_sensors(rows, weights, R_s, root_s, tgt["offsets"], CANONICAL_PARENTS,
+                                                        global_transforms=fk_s),
                      "samples_n_arm": self.samples.n_arm}
+            if self.needs_grids:
+                from .kinematics import skinning_transforms
+
+                if self.body_grids is None:
+                    from .errors import ConfigError
+
+                    raise ConfigError("losses.grid_penetration reads the targets' distance grids; "
+                                      "call task.attach_characters(...) first")
+                extra["skin_pred"] = skinning_transforms(*fk_s, tgt["rest_joints"][:, None])
+                extra["body_grids"] = self.body_grids
         return {**extra, "q_src": batch["q_src"] if q_base is None else q_base, "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
                 "joints_src": joints_src, "joints_pred": joints_pred, "batch": batch,
                 "field_pred": field_pred, "posed_src": posed_src, "posed_pred": posed_pred, "src": src, "tgt": tgt, "sensor_parts": self.parts,
