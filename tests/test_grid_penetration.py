@@ -122,3 +122,38 @@ def test_each_item_reads_its_own_target_and_a_rigid_motion_changes_nothing(bodie
     root2 = root @ turn.T + torch.tensor([40.0, 5.0, -70.0])
     moved, _ = _ctx(chars, samples, grids, targets, matrix_to_6d(R2)[:, None], root2[:, None])
     assert torch.allclose(loss(moved), loss(both), rtol=2e-3, atol=1e-6)
+
+
+def test_the_task_feeds_each_item_its_targets_grid(tiny_data_root):
+    """Through MeshRetTask.loss_context: the term the task computes is the one of the prediction posed
+    independently on each item's own target (the bank's grids in bank order, the sample frame stride)."""
+    from meshret.config import load_recipe, to_plain
+    from meshret.data.datamodule import collate
+    from meshret.task import MeshRetTask
+    from meshret.training import make_datamodule
+    from tests.conftest import TINY_DATA
+
+    data = ["data.dataset.type=procedural"] + [("+" + x) if x.startswith("data.dataset.") else x for x in TINY_DATA]
+    recipe = to_plain(load_recipe("pretrained", [*data, "data.p_same=0.0", "data.split.unseen_characters=0.0",
+                                                 "data.split.unseen_motions=0.0", "init_weights=null",
+                                                 "+losses.grid_penetration={type: grid_penetration, weight: 1.0}",
+                                                 "samples.n_arm=48", "samples.n_body=64"]))
+    dm = make_datamodule(recipe)
+    dm.setup("fit")
+    task = MeshRetTask(recipe)
+    task.bank = dm.bank
+    assert task.needs_grids and task.body_grids is None
+    chars = [dm.library.characters[n] for n in dm.bank.names]
+    task.attach_characters(chars)
+    assert len(task.body_grids) == len(chars)
+    batch = collate([dm.train_set[i] for i in range(6)])
+    with torch.no_grad():
+        torch.nn.init.normal_(task.net.head.weight, std=0.05)  # a prediction that is not Copy
+    ctx = task.loss_context(batch)
+    value = task.losses.losses["grid_penetration"](ctx)
+    grads = torch.autograd.grad(value, [p for p in task.net.parameters() if p.requires_grad], allow_unused=True)
+    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+    stride = int(recipe["samples_frame_stride"])
+    expected, _ = _ctx(chars, task.samples, task.body_grids, batch["tgt"].tolist(), ctx["q_pred"][:, ::stride].detach(),
+                       ctx["root_pred"][:, ::stride].detach())
+    assert torch.allclose(value.detach(), GridPenetrationLoss(margin=0.5)(expected), rtol=1e-4, atol=1e-7)
