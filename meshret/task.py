@@ -166,6 +166,11 @@ class MeshRetTask(L.LightningModule):
 
                     raise ConfigError("losses.grid_penetration reads the targets' distance grids; "
                                       "call task.attach_characters(...) first")
+                if self.body_grids[0].sdf.device != dev:  # e.g. a GPU run: the grids follow the batch once
+                    from .body_sdf import BodySDF
+
+                    self.body_grids = [BodySDF.from_dict({k: v.to(dev) for k, v in g.to_dict().items()})
+                                       for g in self.body_grids]
                 extra["skin_pred"] = skinning_transforms(*fk_s, tgt["rest_joints"][:, None])
                 extra["body_grids"] = self.body_grids
         return {**extra, "q_src": batch["q_src"] if q_base is None else q_base, "q_pred": out["q"], "root_pred": out["root"], "field_src": field_src,
