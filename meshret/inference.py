@@ -115,6 +115,8 @@ def forward_pass(field, net, coords, parts, q_src, root_src, src: dict, tgt: dic
         extra = {**extra, "q_base": q_base}
     if place and getattr(net, "reads_geometry", False):
         extra = {**extra, "src_geometry": src, "tgt_geometry": tgt}
+    if getattr(net, "reads_target_offsets", False):  # a network that solves the arms on the target's bones
+        extra = {**extra, "offsets_tgt": tgt["offsets"]}
     out = net(q_src, root_src, p["field_src"], src["sensors"], src["sensor_valid"], tgt["sensors"],
               tgt["sensor_valid"], coords, parts, src["height"], tgt["height"], src["hip_height"],
               tgt["hip_height"], **extra)

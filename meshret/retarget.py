@@ -226,10 +226,14 @@ class Retargeter:
             # only the temporal head per window
             h = self._clip_frame_features(q, root, src, tgt, q_base, net)  # (T, d)
             bw = q_base[idx] if q_base is not None else None
+            # a network that solves the arms on the target's bones (meshret.nets.light_ik) reads their offsets
+            bones = (lambda k: {"offsets_tgt": tgt["offsets"].expand(k, -1, -1)}) \
+                if getattr(net, "reads_target_offsets", False) else (lambda k: {})
             return torch.cat([net.temporal_head(h[idx[i:i + step]], qw[i:i + step], rw[i:i + step],
                                                 src["hip_height"].expand(len(qw[i:i + step])),
                                                 tgt["hip_height"].expand(len(qw[i:i + step])),
-                                                None if bw is None else bw[i:i + step])["q"]
+                                                None if bw is None else bw[i:i + step],
+                                                **bones(len(qw[i:i + step])))["q"]
                               for i in range(0, n, step)])
         if q_base is not None or net is not task.net:
             from .errors import ConfigError

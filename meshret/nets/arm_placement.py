@@ -250,13 +250,17 @@ def _bone_rotation(x_old, x_new, h_old, h_new):
     return torch.where(ok[..., None, None], R_frame, R_swing)
 
 
-def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float | None = None):
+def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float | None = None,
+               keep_still: bool = True):
     """Local rotations with both arms solved (see :func:`two_bone`).
 
     Args:
         R_local: (B, T, 22, 3, 3) local rotations; g_rot, g_pos: their global rotations and positions.
         wrist_goal, elbow_hint: (B, T, 2, 3) per side (left, right), cm.
         soft_reach: :func:`two_bone`'s.
+        keep_still: an arm whose goal and hint are its own wrist and elbow keeps its rotations exactly
+            (False: it is solved too, which reproduces it to the reach clamp's 1e-3 cm, and the gradient
+            reaches the goal there: a network head that starts at zero displacement needs it).
 
     Returns:
         (B, T, 22, 3, 3) local rotations; only the upper arms, forearms and hands change (the hands keep
@@ -273,6 +277,7 @@ def solve_arms(R_local, g_rot, g_pos, wrist_goal, elbow_hint, soft_reach: float 
         G_fore = _bone_rotation(W - E, W2 - E2, h_old, h_new) @ g_rot[:, :, jF]
         # an arm asked to stay stays exactly (a straight arm would otherwise bend by the reach clamp)
         still = (((wrist_goal[:, :, i] - W).norm(dim=-1) < 1e-4) & ((elbow_hint[:, :, i] - E).norm(dim=-1) < 1e-4))
+        still = still & keep_still
         still = still[..., None, None]
         out[:, :, jA] = torch.where(still, R_local[:, :, jA], g_rot[:, :, jS].transpose(-1, -2) @ G_arm)
         out[:, :, jF] = torch.where(still, R_local[:, :, jF], G_arm.transpose(-1, -2) @ G_fore)
