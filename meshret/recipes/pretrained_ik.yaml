@@ -9,7 +9,11 @@ description: >-
   field's pair vectors on any body. From the bundled weights (the new head at zero: the bundled output
   exactly), the push-out read from each target's distance grid (grid_penetration 240, as
   pretrained_grid) instead of the two tangent-plane proxies, lr 3e-4, the checkpoint by the procedural
-  unseen x unseen validation MSE. README "A displacement head solved by IK".
+  unseen x unseen validation MSE. Tried, not the bundled model (README "A displacement head solved by
+  IK"): 600 batches in 19 minutes on 2 threads, epoch 3 (validation MSE 0.0395 against 0.0421 for
+  pretrained_grid), the network alone 0.75x Copy's penetration on the held-out pairs at contact error
+  1.45x, 1.17x on the glTF characters and the FBX ones (pretrained_grid 0.76x at 1.20x, 1.24x, 1.18x);
+  through the output stage 0.67x, 0.69x, 1.00x (shipped 0.65x, 0.67x, 0.93x).
 init_weights: pretrained
 model:
   # the bundled recipe's network and output stage (recipe pretrained) with the displacement head
