@@ -118,10 +118,9 @@ def test_bundled_weights_start_it_at_the_bundled_network():
     assert task.net.ik_head.weight.abs().max() == 0 and task.net.head.weight.abs().max() > 0
 
 
-@pytest.mark.parametrize("missing", ["offsets_tgt"])
-def test_head_without_offsets_is_a_clear_error(missing):
+def test_head_without_offsets_is_a_clear_error():
     ik, _ = small_networks(0)
     h = torch.zeros(1, 4, ik.net.head.in_features)
     q = torch.zeros(1, 4, 22, 6)
-    with pytest.raises(ValueError, match=missing):
+    with pytest.raises(ValueError, match="offsets_tgt"):
         ik.net.temporal_head(h, q, torch.zeros(1, 4, 3), torch.ones(1), torch.ones(1))

@@ -245,15 +245,24 @@ class LightRetargeterNet(nn.Module):
         ``q_base`` (B, T, 22, 6) where given (a placed pose, :mod:`meshret.nets.after_stage`)."""
         from .retargeter import retarget_root
 
-        B, T = q_src.shape[:2]
-        h = h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None]
-        delta = self.head(self.temporal(h)).reshape(B, T, len(ARM_JOINTS), 6)
-        q = (q_src if q_base is None else q_base).index_add(2, self.arm_joints, delta)
+        q = self.arm_residual(self.temporal_latents(h), q_src if q_base is None else q_base)
         return {"q": q, "root": retarget_root(root_src, hip_src, hip_tgt)}
+
+    def temporal_latents(self, h: torch.Tensor) -> torch.Tensor:
+        """(B, T, d_model) per-frame latents -> (B, T, d_model) after the positional encoding and the
+        temporal transformer (what the heads read)."""
+        T = h.shape[1]
+        return self.temporal(h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None])
+
+    def arm_residual(self, z: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """(B, T, 22, 6) ``q`` with the head's residual on the eight arm joints, read off the temporal
+        latents ``z`` (B, T, d_model)."""
+        B, T = q.shape[:2]
+        return q.index_add(2, self.arm_joints, self.head(z).reshape(B, T, len(ARM_JOINTS), 6))
 
     def forward(self, q_src, root_src, field_src, sensors_src, valid_src, sensors_tgt, valid_tgt, coords, parts,
                 height_src, height_tgt, hip_src, hip_tgt, *, posed_src, posed_copy, field_copy, joints_src,
-                joints_copy, hips_rotation, radius_src, radius_tgt, q_base=None) -> dict[str, torch.Tensor]:
+                joints_copy, hips_rotation, radius_src, radius_tgt, q_base=None, **head_inputs) -> dict[str, torch.Tensor]:
         """Arm-corrected rotations.
 
         Args:
@@ -266,6 +275,8 @@ class LightRetargeterNet(nn.Module):
             height_src, height_tgt, hip_src, hip_tgt, radius_src, radius_tgt: (B,) cm.
             q_base: (B, T, 22, 6) the pose the residual is added to, or None: ``q_src`` (Copy); the
                 "Copy" inputs above then describe it (:func:`meshret.inference.copy_pose_inputs`).
+            head_inputs: passed on to :meth:`temporal_head` (a subclass's own, e.g. ``offsets_tgt`` of
+                :mod:`meshret.nets.light_ik`).
             The remaining arguments are the paper network's and are not read.
 
         Returns:
@@ -276,4 +287,4 @@ class LightRetargeterNet(nn.Module):
                                 posed_copy=posed_copy, field_copy=field_copy, joints_src=joints_src,
                                 joints_copy=joints_copy, hips_rotation=hips_rotation, radius_src=radius_src,
                                 radius_tgt=radius_tgt)
-        return self.temporal_head(h, q_src, root_src, hip_src, hip_tgt, q_base)
+        return self.temporal_head(h, q_src, root_src, hip_src, hip_tgt, q_base, **head_inputs)

@@ -18,7 +18,8 @@ the head from the start; at zero displacement it reproduces the residual's pose 
 1e-3 cm; a test checks it), so ``init_weights: pretrained`` starts at the bundled network's output.
 
 Reads the target's bone offsets (``reads_target_offsets``: :func:`meshret.inference.forward_pass` and
-:class:`meshret.retarget.Retargeter` pass ``offsets_tgt``). Costs: the light network's 2.2 MFLOP per frame,
+:class:`meshret.retarget.Retargeter` pass ``offsets_tgt``, which the light network's ``forward`` hands on
+to :meth:`IKLightRetargeterNet.temporal_head`). Costs: the light network's 2.2 MFLOP per frame,
 plus one forward kinematics of 22 joints and two two-bone solves (a few kFLOP).
 
 Shapes as :class:`~meshret.nets.light.LightRetargeterNet`; ``offsets_tgt`` (B, 22, 3) cm; units cm.
@@ -34,8 +35,7 @@ from ..registry import ENCODERS
 from ..rotations import matrix_to_6d, rotation_6d_to_matrix
 from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX
 from .arm_placement import SIDES, solve_arms
-from .light import ARM_JOINTS, LightRetargeterNet
-from .pointnet import sinusoidal_encoding
+from .light import LightRetargeterNet
 
 #: per side: the wrist's displacement and the elbow's (3 each)
 IK_OUTPUTS = len(SIDES) * 2 * 3
@@ -85,10 +85,8 @@ class IKLightRetargeterNet(LightRetargeterNet):
         if offsets_tgt is None:
             raise ValueError("meshret_light_ik: temporal_head needs the target's bone offsets (offsets_tgt)")
         B, T = q_src.shape[:2]
-        h = h + sinusoidal_encoding(T, h.shape[-1], device=h.device, dtype=h.dtype)[None]
-        z = self.temporal(h)
-        delta = self.head(z).reshape(B, T, len(ARM_JOINTS), 6)
-        q = (q_src if q_base is None else q_base).index_add(2, self.arm_joints, delta)
+        z = self.temporal_latents(h)
+        q = self.arm_residual(z, q_src if q_base is None else q_base)
         root = retarget_root(root_src, hip_src, hip_tgt)
         R = rotation_6d_to_matrix(q)
         g_rot, g_pos = forward_kinematics(R, root, offsets_tgt[:, None], CANONICAL_PARENTS)
@@ -97,12 +95,3 @@ class IKLightRetargeterNet(LightRetargeterNet):
         hint = arm_joint_positions(g_pos, "ForeArm") + move[:, :, :, 1]
         R = solve_arms(R, g_rot, g_pos, goal, hint, keep_still=False)
         return {"q": matrix_to_6d(R), "root": root}
-
-    def forward(self, *args, offsets_tgt=None, q_base=None, **kwargs) -> dict[str, torch.Tensor]:
-        """As :meth:`LightRetargeterNet.forward`; ``offsets_tgt`` (B, 22, 3) cm, the target's bone offsets."""
-        names = ("q_src", "root_src", "field_src", "sensors_src", "valid_src", "sensors_tgt", "valid_tgt", "coords",
-                 "parts", "height_src", "height_tgt", "hip_src", "hip_tgt")
-        a = dict(zip(names, args), **{k: v for k, v in kwargs.items() if k in names})
-        rest = {k: v for k, v in kwargs.items() if k not in names}
-        h = self.frame_features(a["q_src"], a["field_src"], a["coords"], a["height_src"], a["height_tgt"], **rest)
-        return self.temporal_head(h, a["q_src"], a["root_src"], a["hip_src"], a["hip_tgt"], q_base, offsets_tgt)
