@@ -37,7 +37,8 @@ def tiny(recipe, run_dir, extra=()):
     model = list(TINY_MODEL)
     if recipe.startswith("pretrained"):  # the light network has no PointNet stack
         model = [m for m in model if not m.startswith("model.pointnet_layers=")]
-    if recipe in ("pretrained_after_stage", "pretrained_two_pass", "pretrained_grid", "pretrained_ik"):  # they start from the bundled weights, which a tiny network cannot take
+    if recipe in ("pretrained_after_stage", "pretrained_two_pass", "pretrained_grid", "pretrained_ik",
+                  "pretrained_shapes"):  # they start from the bundled weights, which a tiny network cannot take
         model.append("init_weights=null")
     return ["fit", f"recipe={recipe}", *data, *model, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
 
@@ -128,3 +129,33 @@ def test_a_checkpoint_of_the_network_after_the_placement_retargets_through_the_c
     arms = [JOINT_INDEX[j] for j in ("LeftArm", "RightForeArm")]
     assert (model.rotations[:, legs] - copy.rotations[:, legs]).abs().max() < 1e-3
     assert (model.rotations[:, arms] - copy.rotations[:, arms]).abs().max() > 1e-2
+
+
+def test_reshaped_bodies_train_as_targets_through_the_cli(tiny_data_root, tmp_path):
+    """A recipe file on ``pretrained_shapes`` whose dataset is the tiny procedural one plus two of its
+    bodies reshaped: ``meshret fit`` trains, and the reshaped bodies are among the run's characters."""
+    from meshret.data.library import procedural
+
+    names = procedural(n_characters=4, variations=1, workers=1, progress=False).character_names
+    recipe = tmp_path / "shapes.yaml"
+    recipe.write_text(
+        "_base_: pretrained_shapes\n"
+        "data:\n  dataset:\n    type: combined\n    parts:\n"
+        "      - {type: procedural, n_characters: 4, variations: 1, workers: 1}\n"
+        f"      - {{type: reshaped, of: [{names[0]}, {names[1]}], variants: 1, seed: 2}}\n"
+        f"  split: {{unseen_characters: [{names[3]}], unseen_motions: 0.2, seed: 0}}\n"
+        "  batch_size: 2\n  window: 8\n  epoch_length: 4\n  val_per_split: 2\n")
+    model = [m for m in TINY_MODEL if not m.startswith("model.pointnet_layers=")] + ["init_weights=null"]
+    proc = run_cli(["fit", f"recipe={recipe}", *model, *TINY_TRAINER, f"run_dir={tmp_path / 'runs'}"],
+                   tiny_data_root, tmp_path)
+    run = next((tmp_path / "runs").iterdir())
+    assert (run / "checkpoints" / "last.ckpt").exists() and "reshaped" in proc.stdout
+    # the run's own resolved recipe gives training targets that include the reshaped bodies
+    from omegaconf import OmegaConf
+
+    from meshret.data.build import make_datamodule
+
+    dm = make_datamodule(OmegaConf.to_container(OmegaConf.load(run / "recipe.yaml"), resolve=True))
+    dm.setup()
+    targets = [dm.library.character_names[t] for t in dm.train_set.targets]
+    assert {f"{names[0]}~0", f"{names[1]}~0"} <= set(targets) and names[3] not in targets

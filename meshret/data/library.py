@@ -205,6 +205,34 @@ def bvh_clips(root: str, performers: list[str], characters: dict[str, Character]
     return MotionLibrary({}, clips, name=f"bvh_clips:{Path(root).name}", paired=False)
 
 
+@DATASETS.register("reshaped")
+def reshaped(of: list[str], characters: dict[str, Character], variants: int = 2, seed: int = 0,
+             ranges: dict | None = None) -> MotionLibrary:
+    """New bodies without clips of their own: each character named in ``of`` (characters of the datasets
+    listed before it in a ``combined`` node) reshaped ``variants`` times about its bones
+    (:func:`meshret.data.reshape.reshape_character`, factors drawn seeded within ``ranges``, the keyword
+    ranges of :func:`meshret.data.reshape.draw_shapes`), named ``<name>~<k>``. They are training targets
+    only (no clip is performed by them); keep held-out characters out of ``of``.
+    """
+    from ..errors import ConfigError
+    from .reshape import draw_shapes, reshape_character
+
+    missing = [n for n in of if n not in characters]
+    if missing:
+        raise ConfigError(f"reshaped.of: characters {missing} are not characters of the datasets listed before "
+                          f"it ({sorted(characters)})")
+    try:
+        shapes = draw_shapes(len(of) * int(variants), int(seed), **dict(ranges or {}))
+    except TypeError as exc:
+        raise ConfigError(f"reshaped.ranges: {exc}") from exc
+    out = {}
+    for i, name in enumerate(of):
+        for k in range(int(variants)):
+            new = f"{name}~{k}"
+            out[new] = reshape_character(characters[name], shapes[i * int(variants) + k], new)
+    return MotionLibrary(out, [], name="reshaped", paired=False)
+
+
 @DATASETS.register("combined")
 def combined(parts: list) -> MotionLibrary:
     """Several datasets as one library: characters and clips of every part, in order.
@@ -223,7 +251,7 @@ def combined(parts: list) -> MotionLibrary:
     for i, node in enumerate(parts):
         node = dict(node)
         extra = {}
-        if node.get("type") == "bvh_clips":
+        if node.get("type") in ("bvh_clips", "reshaped"):
             extra = {"characters": dict(characters)}
         elif node.get("type") == "refined_pairs":
             extra = {"library": MotionLibrary(dict(characters), list(clips))}
