@@ -382,7 +382,7 @@ class Retargeter:
         if not opts.push:  # the contact transfer alone reads the sensors only (no samples, no distance grid)
             return place_arms(q[None], root[None], src, tgt, posed_src, layout, None, opts,
                               q_copy=m30.rotations[None])[0]
-        smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0)
+        smp = stack_samples([target], n_arm=int(opts.arm_samples), n_body=896, seed=0, arm_by=opts.arm_sampling)
         return place_arms(q[None], root[None], src, tgt, posed_src, layout, (smp.rows, smp.weights, smp.n_arm),
                           opts, sdf=body_sdf(target), q_copy=m30.rotations[None])[0]
 

@@ -2,7 +2,7 @@
 
 For the README's snippet, quick checks and examples on a fresh install (no ``../shared``, no download)::
 
-    source = meshret.samples.character("slim")
+    source = meshret.samples.character("skinny")
     motion = meshret.samples.motion(source, "clap")
 
 Both are deterministic (the same seed gives the same mesh and clip) and take a few seconds on a CPU.

@@ -105,6 +105,9 @@ class PlacementOptions:
     max_push: float = 0.5  #: arm radii: the most a pass's push-out moves an elbow or a wrist
     stride: int = 1  #: frames: contacts and push-outs are computed on every stride-th frame and interpolated
     arm_samples: int = 256  #: surface samples on the arms the push-out reads (meshret.retarget draws them)
+    #: how those samples are spread: ``"area"`` over the arms' surface, ``"vertex"`` over the arm vertices
+    #: (the penetration metric's measure; :func:`meshret.sensors.samples.surface_samples`)
+    arm_sampling: str = "area"
     mirror: bool = False  #: a source hand sunk into its own body is placed as far outside the target's (not on it)
     #: frames: each frame takes the hand's strongest contact pull within this many frames before the
     #: low-pass (``sigma``), so a brief touch is reached, not averaged away (0: each frame's own)
@@ -192,6 +195,8 @@ class PlacementOptions:
                 raise ConfigError(f"placement.{key}: expected a number >= 0 or null, got {getattr(self, key)!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
             raise ConfigError(f"placement.swivel_sigma: expected frames >= 0 or null, got {self.swivel_sigma!r}")
+        if self.arm_sampling not in ("area", "vertex"):
+            raise ConfigError(f"placement.arm_sampling: expected 'area' or 'vertex', got {self.arm_sampling!r}")
         if int(self.sink_steps) < 1:
             raise ConfigError(f"placement.sink_steps: expected a whole number of at least 1, got {self.sink_steps!r}")
 

@@ -60,14 +60,28 @@ _RECENT: dict[tuple, SurfaceSamples] = {}
 _RECENT_SIZE = 8
 
 
-def surface_samples(character, n_arm: int = 128, n_body: int = 448, seed: int = 0) -> SurfaceSamples:
+#: how the arm samples are spread: by surface area, or over the arm vertices (the penetration metric's
+#: measure: the share of arm *vertices* inside the body)
+ARM_SAMPLINGS = ("area", "vertex")
+
+
+def surface_samples(character, n_arm: int = 128, n_body: int = 448, seed: int = 0, arm_by: str = "area") -> SurfaceSamples:
     """Samples of ``character`` (its rest mesh, skin weights and part labels); the same arguments give the
-    same samples (seeded), so recent ones are reused."""
+    same samples (seeded), so recent ones are reused.
+
+    ``arm_by``: ``"area"`` spreads the arm samples by surface area; ``"vertex"`` draws them among the arm
+    vertices, each equally likely, so the share of them inside the body estimates the penetration
+    metric's share of arm vertices: on a rig whose hands carry most of the arm's vertices on a third of
+    its area (the FBX SPY: 69 % of the vertices, 33 % of the area; the glTF Soldier 66 % and 19 %) the
+    area samples under-count a sinking hand two to three times.
+    """
+    if arm_by not in ARM_SAMPLINGS:
+        raise ValueError(f"arm samples by {arm_by!r}: expected one of {ARM_SAMPLINGS}")
     digest = getattr(character, "digest", None)
-    key = (digest(), int(n_arm), int(n_body), int(seed)) if callable(digest) else None
+    key = (digest(), int(n_arm), int(n_body), int(seed), arm_by) if callable(digest) else None
     if key is not None and key in _RECENT:
         return _RECENT[key]
-    out = _draw_samples(character, n_arm, n_body, seed)
+    out = _draw_samples(character, n_arm, n_body, seed, arm_by)
     if key is not None:
         if len(_RECENT) >= _RECENT_SIZE:
             _RECENT.pop(next(iter(_RECENT)))
@@ -75,21 +89,38 @@ def surface_samples(character, n_arm: int = 128, n_body: int = 448, seed: int = 
     return out
 
 
-def _draw_samples(character, n_arm: int, n_body: int, seed: int) -> SurfaceSamples:
+def _vertex_sample(vertices: np.ndarray, faces: np.ndarray, weights: np.ndarray, chosen: np.ndarray, count: int,
+                   seed: int):
+    """``count`` of the ``chosen`` (boolean (V,)) vertices drawn uniformly (seeded; without replacement
+    while there are enough), with the mesh's area-weighted vertex normals and their own skin weights."""
+    import trimesh
+
+    idx = np.flatnonzero(chosen)
+    rng = np.random.default_rng(seed)
+    pick = idx[rng.choice(len(idx), size=count, replace=count > len(idx))]
+    normals = trimesh.Trimesh(vertices, faces, process=False).vertex_normals[pick]
+    rows = np.concatenate([vertices[pick][:, None], _frames(np.asarray(normals, dtype=np.float64))], 1)
+    return rows, weights[pick]
+
+
+def _draw_samples(character, n_arm: int, n_body: int, seed: int, arm_by: str = "area") -> SurfaceSamples:
     v = character.vertices.double().numpy()
     f = character.faces.long().numpy()
     w = character.weights.double().numpy()
     arm = np.isin(character.parts.numpy(), ARM_LABELS)
     on_arm = arm[f]
-    arm_rows, arm_w = _sample(v, f[on_arm.all(1)], w, n_arm, seed)
+    if arm_by == "vertex":
+        arm_rows, arm_w = _vertex_sample(v, f, w, arm, n_arm, seed)
+    else:
+        arm_rows, arm_w = _sample(v, f[on_arm.all(1)], w, n_arm, seed)
     body_rows, body_w = _sample(v, f[~on_arm.any(1)], w, n_body, seed + 1)
     rows = torch.as_tensor(np.concatenate([arm_rows, body_rows]), dtype=torch.float32)
     return SurfaceSamples(rows, torch.as_tensor(np.concatenate([arm_w, body_w]), dtype=torch.float32), n_arm)
 
 
-def stack_samples(characters, n_arm: int = 128, n_body: int = 448, seed: int = 0) -> SurfaceSamples:
+def stack_samples(characters, n_arm: int = 128, n_body: int = 448, seed: int = 0, arm_by: str = "area") -> SurfaceSamples:
     """Samples of several characters stacked: rows (C, P, 4, 3), weights (C, P, 22)."""
-    sets = [surface_samples(c, n_arm, n_body, seed) for c in characters]
+    sets = [surface_samples(c, n_arm, n_body, seed, arm_by) for c in characters]
     return SurfaceSamples(torch.stack([s.rows for s in sets]), torch.stack([s.weights for s in sets]), n_arm)
 
 
