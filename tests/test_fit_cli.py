@@ -38,7 +38,7 @@ def tiny(recipe, run_dir, extra=()):
     if recipe.startswith("pretrained"):  # the light network has no PointNet stack
         model = [m for m in model if not m.startswith("model.pointnet_layers=")]
     if recipe in ("pretrained_after_stage", "pretrained_two_pass", "pretrained_grid", "pretrained_ik",
-                  "pretrained_shapes"):  # they start from the bundled weights, which a tiny network cannot take
+                  "pretrained_shapes", "pretrained_grid_vertex"):  # they start from the bundled weights, which a tiny network cannot take
         model.append("init_weights=null")
     return ["fit", f"recipe={recipe}", *data, *model, *TINY_TRAINER, f"run_dir={run_dir}", *extra]
 

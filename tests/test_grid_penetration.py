@@ -157,3 +157,25 @@ def test_the_task_feeds_each_item_its_targets_grid(tiny_data_root):
     expected, _ = _ctx(chars, task.samples, task.body_grids, batch["tgt"].tolist(), ctx["q_pred"][:, ::stride].detach(),
                        ctx["root_pred"][:, ::stride].detach())
     assert torch.allclose(value.detach(), GridPenetrationLoss(margin=0.5)(expected), rtol=1e-4, atol=1e-7)
+
+
+def test_the_vertex_recipe_gives_the_task_arm_samples_on_arm_vertices():
+    """``pretrained_grid_vertex`` (``samples.arm_by: vertex``): the task's arm samples lie on arm vertices
+    of each character, with their skin weights (the push-out then weighs a body part by its vertices, as
+    the penetration metric does)."""
+    from meshret import samples
+    from meshret.config import load_recipe, to_plain
+    from meshret.skeleton import ARM_PARTS
+    from meshret.task import MeshRetTask
+
+    recipe = to_plain(load_recipe("pretrained_grid_vertex", ["init_weights=null", "samples.n_arm=40",
+                                                             "samples.n_body=16"]))
+    task = MeshRetTask(recipe)
+    chars = [samples.character("skinny"), samples.character("obese")]
+    task.attach_characters(chars)
+    for c, rows, w in zip(chars, task.samples.rows, task.samples.weights):
+        d = torch.cdist(rows[:40, 0].double(), c.vertices.double())
+        nearest = d.argmin(1)
+        assert float(d.min(1).values.max()) < 1e-4
+        assert bool(torch.isin(c.parts[nearest], torch.tensor(ARM_PARTS)).all())
+        assert torch.allclose(w[:40], c.weights[nearest], atol=1e-6)
