@@ -80,7 +80,7 @@ from ..kinematics import forward_kinematics
 from ..metrics.posture import hand_vectors
 from ..rotations import matrix_to_6d, rotation_6d_to_matrix, shortest_arc_rotation
 from ..sensors import pose_sensors
-from ..sensors.samples import proxy_signed_distance
+from ..sensors.samples import ARM_SAMPLINGS, proxy_signed_distance
 from ..skeleton import CANONICAL_PARENTS, JOINT_INDEX
 
 SIDES = ("Left", "Right")
@@ -195,8 +195,9 @@ class PlacementOptions:
                 raise ConfigError(f"placement.{key}: expected a number >= 0 or null, got {getattr(self, key)!r}")
         if self.swivel_sigma is not None and not float(self.swivel_sigma) >= 0.0:
             raise ConfigError(f"placement.swivel_sigma: expected frames >= 0 or null, got {self.swivel_sigma!r}")
-        if self.arm_sampling not in ("area", "vertex"):
-            raise ConfigError(f"placement.arm_sampling: expected 'area' or 'vertex', got {self.arm_sampling!r}")
+        if self.arm_sampling not in ARM_SAMPLINGS:
+            raise ConfigError(f"placement.arm_sampling: expected one of {', '.join(map(repr, ARM_SAMPLINGS))}, got "
+                              f"{self.arm_sampling!r}")
         if int(self.sink_steps) < 1:
             raise ConfigError(f"placement.sink_steps: expected a whole number of at least 1, got {self.sink_steps!r}")
 

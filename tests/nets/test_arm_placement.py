@@ -713,7 +713,7 @@ def test_the_sink_guard_puts_an_arm_sunk_deeper_than_copys_back_and_leaves_the_o
                                           ({"residual_sigma": -1.0}, "residual_sigma: expected"),
                                           ({"direction_search": -0.1}, "direction_search: expected a cosine"),
                                           ({"direction_spares_contacts": 1.5}, "direction_spares_contacts: expected"),
-                                          ({"arm_sampling": "volume"}, "arm_sampling: expected 'area' or 'vertex'")])
+                                          ({"arm_sampling": "volume"}, "arm_sampling: expected one of 'area', 'vertex'")])
 def test_sink_search_options_name_the_bad_key(bad, message):
     from meshret.errors import ConfigError
 

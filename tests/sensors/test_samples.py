@@ -20,29 +20,29 @@ def _hand_share(character, points) -> float:
 
 
 def test_vertex_samples_sit_on_arm_vertices_and_follow_their_count():
-    """On the FBX SPY the hands hold 69 % of the arm vertices on a third of the arms' area: samples drawn
-    over the vertices land on arm vertices exactly, with those vertices' skin weights, and about 69 % of
-    them on the hands; samples drawn by area put far fewer there."""
+    """On the glTF Soldier the hands hold 66 % of the arm vertices on a fifth of the arms' area: samples
+    drawn over the vertices land on arm vertices exactly, with those vertices' skin weights, and about as
+    many of them on the hands as the vertices; samples drawn by area put far fewer there."""
     from meshret import load_character
 
-    spy = load_character(shared_path("fbx", "SPY_T_MASTER_RIGED_spys.fbx"))
-    arm = torch.isin(spy.parts, torch.tensor(ARM_PARTS))
-    vtx = surface_samples(spy, 512, 64, 0, "vertex")
-    area = surface_samples(spy, 512, 64, 0, "area")
+    soldier = load_character(shared_path("gltf", "Soldier.glb"))  # glTF: no Blender needed
+    arm = torch.isin(soldier.parts, torch.tensor(ARM_PARTS))
+    vtx = surface_samples(soldier, 512, 64, 0, "vertex")
+    area = surface_samples(soldier, 512, 64, 0, "area")
     p = vtx.rows[:512, 0]
-    d = torch.cdist(p.double(), spy.vertices.double())
+    d = torch.cdist(p.double(), soldier.vertices.double())
     nearest = d.argmin(1)
     assert float(d.min(1).values.max()) < 1e-4 and bool(arm[nearest].all())
-    assert torch.allclose(vtx.weights[:512], spy.weights[nearest], atol=1e-6)
+    assert torch.allclose(vtx.weights[:512], soldier.weights[nearest], atol=1e-6)
     normals = vtx.rows[:512, 1]
     assert torch.allclose(normals.norm(dim=1), torch.ones(512), atol=1e-4)
-    hand_vertices = float((torch.isin(spy.weights.argmax(1), torch.tensor([JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"]]))
+    hand_vertices = float((torch.isin(soldier.weights.argmax(1), torch.tensor([JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"]]))
                            & arm).sum() / arm.sum())
-    assert _hand_share(spy, p) == pytest.approx(hand_vertices, abs=0.06)
-    assert _hand_share(spy, area.rows[:512, 0]) < hand_vertices - 0.2
+    assert _hand_share(soldier, p) == pytest.approx(hand_vertices, abs=0.06)
+    assert _hand_share(soldier, area.rows[:512, 0]) < hand_vertices - 0.2
     # the body samples do not depend on how the arms are sampled; the same seed gives the same samples
     assert torch.equal(vtx.rows[512:], area.rows[512:])
-    assert torch.equal(surface_samples(spy, 512, 64, 0, "vertex").rows, vtx.rows)
+    assert torch.equal(surface_samples(soldier, 512, 64, 0, "vertex").rows, vtx.rows)
 
 
 def test_unknown_arm_sampling_is_refused():
