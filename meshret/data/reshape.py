@@ -30,8 +30,9 @@ LEG_JOINTS: tuple[str, ...] = ("LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg")
 
 
 @dataclass(frozen=True)
-class BodyShape:
-    """Radial scale factors (1 = unchanged) of one reshaped body.
+class GirthScales:
+    """Radial scale factors (1 = unchanged) of one reshaped body (not a procedural
+    :class:`meshret.procedural.shapes.BodyShape`, which describes a body to generate).
 
     Attributes:
         belly_depth, belly_width: the belly's (hips, spine, spine1) extent along the facing and across it.
@@ -69,7 +70,7 @@ def closest_on_segments(points: torch.Tensor, start: torch.Tensor, end: torch.Te
     return start[None] + t.clamp(0.0, 1.0)[..., None] * d[None]
 
 
-def joint_scale_matrices(shape: BodyShape, forward: torch.Tensor, num_joints: int) -> torch.Tensor:
+def joint_scale_matrices(shape: GirthScales, forward: torch.Tensor, num_joints: int) -> torch.Tensor:
     """(N, 3, 3) the linear map applied to a vertex's offset from each joint's segment: identity but on
     the torso (depth along ``forward``'s horizontal part, width across it, height kept), the arms and
     the legs (uniform)."""
@@ -119,7 +120,7 @@ def reshape_vertices(vertices: torch.Tensor, weights: torch.Tensor, rest_joints:
     return out
 
 
-def reshape_character(character: Character, shape: BodyShape, name: str) -> Character:
+def reshape_character(character: Character, shape: GirthScales, name: str) -> Character:
     """A new :class:`Character` named ``name``: ``character``'s rest mesh reshaped by ``shape``, its
     skeleton, faces, skin weights, parts and facing kept (height and arm radius measured anew)."""
     v = reshape_vertices(character.vertices, character.weights, character.rest_joints, character.skeleton.parents,
@@ -129,15 +130,16 @@ def reshape_character(character: Character, shape: BodyShape, name: str) -> Char
 
 
 def draw_shapes(n: int, seed: int, belly_depth=(0.9, 1.6), belly_width=(0.9, 1.25), chest_depth=(0.9, 1.35),
-                chest_width=(0.9, 1.2), arms=(0.85, 1.3), legs=(0.9, 1.2)) -> list[BodyShape]:
-    """``n`` shapes drawn uniformly (seeded) within the ranges; the chest's depth follows the belly's
-    half way (a deep belly under a flat chest is rarer than the two together)."""
+                chest_width=(0.9, 1.2), arms=(0.85, 1.3), legs=(0.9, 1.2)) -> list[GirthScales]:
+    """``n`` sets of factors drawn uniformly (seeded) within the ranges, but the chest's depth: the mean of
+    its own uniform draw and ``1 + 0.6 (belly depth - 1)``, clipped to its range (a deep belly under a flat
+    chest is rarer than the two together)."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
         bd = float(rng.uniform(*belly_depth))
         cd = float(np.clip(0.5 * float(rng.uniform(*chest_depth)) + 0.5 * (1.0 + (bd - 1.0) * 0.6), *chest_depth))
-        out.append(BodyShape(belly_depth=bd, belly_width=float(rng.uniform(*belly_width)), chest_depth=cd,
+        out.append(GirthScales(belly_depth=bd, belly_width=float(rng.uniform(*belly_width)), chest_depth=cd,
                              chest_width=float(rng.uniform(*chest_width)), arms=float(rng.uniform(*arms)),
                              legs=float(rng.uniform(*legs))))
     return out

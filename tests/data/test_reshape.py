@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from meshret.character import Character
-from meshret.data.reshape import BodyShape, closest_on_segments, draw_shapes, reshape_character
+from meshret.data.reshape import GirthScales, closest_on_segments, draw_shapes, reshape_character
 from meshret.errors import ConfigError
 from meshret.skeleton import JOINT_INDEX, NUM_JOINTS, canonical_skeleton
 
@@ -56,7 +56,7 @@ def _cylinder_character(joint: str, radius: float, y0: float, y1: float, weights
 
 def test_identity_shape_leaves_the_mesh_exactly():
     c = _cylinder_character("Spine", 12.0, 111.0, 119.0)
-    r = reshape_character(c, BodyShape(), "same")
+    r = reshape_character(c, GirthScales(), "same")
     assert torch.equal(r.vertices, c.vertices)
 
 
@@ -64,7 +64,7 @@ def test_belly_depth_and_width_scale_the_cylinder_about_the_spine_axis():
     """A cylinder of radius 12 about the Spine's segment (x = z = 0): depth 1.5 (along the facing, +z)
     makes an ellipse of semi-axes 12 (x) and 18 (z), heights kept."""
     c = _cylinder_character("Spine", 12.0, 111.0, 119.0)
-    r = reshape_character(c, BodyShape(belly_depth=1.5, belly_width=0.8), "belly")
+    r = reshape_character(c, GirthScales(belly_depth=1.5, belly_width=0.8), "belly")
     v0, v1 = c.vertices, r.vertices
     assert torch.allclose(v1[:, 1], v0[:, 1], atol=1e-5)
     assert torch.allclose(v1[:, 2], 1.5 * v0[:, 2], atol=1e-4)
@@ -76,7 +76,7 @@ def test_the_chest_and_the_belly_take_their_own_factors_and_blend_by_weight():
     """Vertices half Spine1 (belly), half Spine2 (chest): their radial offset is scaled by the mean of
     the two factors (both segments share the axis x = z = 0)."""
     c = _cylinder_character("Spine1", 10.0, 122.0, 128.0, weights_of={"Spine1": 0.5, "Spine2": 0.5})
-    r = reshape_character(c, BodyShape(belly_depth=1.6, chest_depth=1.2), "blend")
+    r = reshape_character(c, GirthScales(belly_depth=1.6, chest_depth=1.2), "blend")
     assert torch.allclose(r.vertices[:, 2], 1.4 * c.vertices[:, 2], atol=1e-4)
     assert torch.allclose(r.vertices[:, 0], c.vertices[:, 0], atol=1e-5)
 
@@ -94,7 +94,7 @@ def test_an_arm_cylinder_thickens_uniformly_about_the_forearm():
     w = torch.zeros(v.shape[0], NUM_JOINTS)
     w[:, JOINT_INDEX["LeftForeArm"]] = 1.0
     c = Character("arm", v, torch.zeros(0, 3, dtype=torch.int64), sk, w)
-    r = reshape_character(c, BodyShape(arms=1.25, belly_depth=1.5), "arm")
+    r = reshape_character(c, GirthScales(arms=1.25, belly_depth=1.5), "arm")
     axis = torch.stack([v[:, 0], a[1].expand(len(v)), a[2].expand(len(v))], 1)
     assert torch.allclose(r.vertices - axis, 1.25 * (v - axis), atol=1e-4)
     assert r.arm_radius == pytest.approx(1.25 * c.arm_radius, rel=1e-4)
